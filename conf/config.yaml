@@ -1,0 +1,23 @@
+# Root config of navidiff. Compose with `make_env_config([...])` or `@hydra.main(config_name="config")`.
+defaults:  # one option per group; override on the CLI with group=option
+  - env: navistar  # simulator settings (conf/env/*.yaml), fills the `env` node = EnvConfig
+  - reward: navistar  # reward terms (conf/reward/*.yaml), written into `env.reward`
+  - _self_  # fields below override the groups above
+
+seed: 0  # seed of the env generator (and of everything a recipe seeds); null draws a fresh one
+device: cpu  # torch device of the simulator tensors: cpu, cuda, cuda:1, ...
+dtype: float32  # simulator float precision: float32 or float64
+batch_size: 1  # number of parallel envs B in one CrowdNavEnv (batch_size=(B,))
+threads: 1  # torch intra-op threads (torch.set_num_threads); 1 is fastest for small batches on CPU
+history: 6  # frames T kept by HistoryTransform under ("hist", key); 0 disables the history window
+demo_episodes: 16  # episodes (parallel envs) rolled out by recipes/demo.py
+output_dir: outputs  # root folder of single runs; multiruns go under multirun/
+
+hydra:  # Hydra's own settings
+  run:  # single run
+    dir: ${output_dir}/${now:%Y-%m-%d}/${now:%H-%M-%S}  # one folder per run
+  sweep:  # --multirun
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}  # one folder per sweep
+    subdir: ${hydra.job.num}  # one sub-folder per job of the sweep
+  job:  # job settings
+    chdir: false  # never chdir into the run dir: recipes write there explicitly, relative paths keep working

@@ -1,0 +1,288 @@
+"""The batched crowd simulator: reset, then one control step for ``B`` envs at once.
+
+One :meth:`CrowdSim.step` (see docs/simulator.md, "Simulator step"):
+
+a. robot velocity and heading from the action (``sim/kinematics.py``);
+b. new human velocities from the configured policy (ORCA or social force), computed from the
+   pre-step state; the robot is an extra agent only when ``robot.visible``;
+c. robot-agent boundary distance over the step (``sim/collision.py``);
+d. positions ``p += v * dt``;
+e. success (``|p_r - g_r| < r_r`` after the move), collision, timeout (truncation);
+f. human goal re-draws (on arrival, and every ``goal_change_interval`` seconds);
+g. reward (``sim/rewards.py``).
+
+Everything is plain torch on the device and dtype given at construction; randomness only comes
+from the generator passed to :meth:`reset` / :meth:`step`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from navidiff import keys
+from navidiff.sim.collision import pre_step_distance, swept_distance
+from navidiff.sim.config import COLLISION_CHECKS, HUMAN_POLICIES, EnvConfig
+from navidiff.sim.kinematics import robot_velocity
+from navidiff.sim.orca import orca_step
+from navidiff.sim.rewards import compute_reward
+from navidiff.sim.scenarios import Scene, redraw_goals, sample_scene
+from navidiff.sim.social_force import sf_step
+from navidiff.sim.state import CrowdState
+
+
+@dataclass
+class StepResult:
+    """Outcome of one step, all (B,).
+
+    Attributes:
+        reward: reward of the step (sim dtype).
+        terminated: bool, collision or success.
+        truncated: bool, time limit reached without a terminal event.
+        event: int64, one of ``keys.EVENT_*``.
+        d_min: minimum robot-agent boundary distance over the step (always the swept value,
+            whatever ``collision_check`` is; ``+inf`` without real agents).
+    """
+
+    reward: Tensor
+    terminated: Tensor
+    truncated: Tensor
+    event: Tensor
+    d_min: Tensor
+
+
+class CrowdSim:
+    """Batched crowd simulator of ``batch_size`` independent envs.
+
+    Args:
+        cfg: environment configuration.
+        batch_size: number of envs ``B``.
+        device: torch device of every tensor.
+        dtype: floating dtype (float32 default, float64 on request).
+
+    The current state is :attr:`state` (a :class:`CrowdState`); tests and tools may overwrite its
+    tensors directly. Call :meth:`reset` before the first :meth:`step`.
+    """
+
+    def __init__(
+        self,
+        cfg: EnvConfig,
+        batch_size: int,
+        device: torch.device | str = "cpu",
+        dtype: torch.dtype = torch.float32,
+    ) -> None:
+        if cfg.human_policy not in HUMAN_POLICIES:
+            raise ValueError(f"env.human_policy={cfg.human_policy!r}: expected one of {HUMAN_POLICIES}")
+        if cfg.collision_check not in COLLISION_CHECKS:
+            raise ValueError(f"env.collision_check={cfg.collision_check!r}: expected one of {COLLISION_CHECKS}")
+        if dtype not in (torch.float32, torch.float64):
+            raise ValueError(f"dtype={dtype}: expected torch.float32 or torch.float64")
+        self.cfg = cfg
+        self.batch_size = int(batch_size)
+        self.device = torch.device(device)
+        self.dtype = dtype
+        self.num_agents = cfg.num_agents
+        self.dt = float(cfg.time_step)
+        self.max_steps = cfg.max_steps
+        self._orca_pad = cfg.orca.radius_inflation + cfg.orca.safety_space
+        self.state = CrowdState.zeros(self.batch_size, self.num_agents, self.device, dtype)
+        self._started = False
+
+    # --- reset -----------------------------------------------------------------------------------
+    def reset(self, gen: torch.Generator, env_mask: Tensor | None = None) -> CrowdState:
+        """Sample fresh scenes for the envs in ``env_mask`` (all envs when ``None``).
+
+        Args:
+            gen: the env's generator (on the sim device).
+            env_mask: (B,) or (B, 1) bool; only these envs are re-sampled, the others keep their
+                state bit for bit. Costs one host sync (the number of envs to sample).
+
+        Returns:
+            the new :attr:`state`.
+        """
+        if env_mask is None or not self._started:
+            k, env_mask = self.batch_size, None
+        else:
+            env_mask = env_mask.reshape(self.batch_size).to(device=self.device, dtype=torch.bool)
+            k = int(env_mask.sum())
+            if k == 0:
+                return self.state
+        sub = self._state_from_scene(sample_scene(gen, self.cfg, k, self.device, self.dtype), k)
+        self.state = sub if k == self.batch_size else self.state.scatter(env_mask, sub)
+        self._started = True
+        return self.state
+
+    def _state_from_scene(self, scene: Scene, k: int) -> CrowdState:
+        robot = self.cfg.robot
+        f = dict(device=self.device, dtype=self.dtype)
+        pos = scene.pos.to(**f)
+        if pos.shape[1] != self.num_agents:
+            raise ValueError(f"sample_scene returned {pos.shape[1]} agents, expected env.num_agents={self.num_agents}")
+        return CrowdState(
+            robot_pos=scene.robot_pos.to(**f),
+            robot_vel=torch.zeros(k, 2, **f),
+            robot_goal=scene.robot_goal.to(**f),
+            robot_theta=scene.robot_theta.to(**f),
+            robot_radius=torch.full((k,), robot.radius, **f),
+            robot_v_pref=torch.full((k,), robot.v_pref, **f),
+            pos=pos,
+            vel=torch.zeros_like(pos),
+            goal=scene.goal.to(**f),
+            radius=scene.radius.to(**f),
+            v_pref=scene.v_pref.to(**f),
+            mask=scene.mask.to(device=self.device, dtype=torch.bool),
+            is_static=scene.is_static.to(device=self.device, dtype=torch.bool),
+            step_count=torch.zeros(k, dtype=torch.long, device=self.device),
+            goal_timer=torch.zeros(k, **f),
+        )
+
+    # --- step ------------------------------------------------------------------------------------
+    def step(self, action: Tensor, gen: torch.Generator) -> StepResult:
+        """Advance every env by one control step.
+
+        Args:
+            action: (B, 2) robot command, ``(vx, vy)`` (holonomic) or ``(v, omega)`` (unicycle);
+                out-of-range commands are clipped by the kinematics.
+            gen: the env's generator (used only when some human goal may be re-drawn).
+
+        Returns:
+            a :class:`StepResult`; :attr:`state` holds the post-step state.
+        """
+        cfg, s, dt = self.cfg, self.state, self.dt
+        action = action.to(device=self.device, dtype=self.dtype)
+        robot_vel, robot_theta = robot_velocity(cfg.robot, action, s.robot_v_pref, s.robot_theta, dt)
+        vel = self.human_velocities(s)
+
+        d_min = swept_distance(s.robot_pos, robot_vel, s.robot_radius, s.pos, vel, s.radius, s.mask, dt)
+        if cfg.collision_check == "swept":
+            d_check = d_min
+        else:
+            d_check = pre_step_distance(s.robot_pos, s.robot_radius, s.pos, s.radius, s.mask)
+        collided = d_check < 0
+
+        robot_pos = s.robot_pos + robot_vel * dt
+        pos = s.pos + vel * dt
+        prev_dist = torch.linalg.vector_norm(s.robot_pos - s.robot_goal, dim=-1)
+        dist = torch.linalg.vector_norm(robot_pos - s.robot_goal, dim=-1)
+        success = (dist < s.robot_radius) & ~collided
+        terminated = collided | success
+        step_count = s.step_count + 1
+        truncated = (step_count >= self.max_steps) & ~terminated
+        # The three flags are mutually exclusive, so the codes add up.
+        event = (
+            collided.long() * keys.EVENT_COLLISION
+            + success.long() * keys.EVENT_SUCCESS
+            + truncated.long() * keys.EVENT_TIMEOUT
+        )
+        goal, goal_timer = self._update_goals(gen, s, pos, robot_pos, s.goal_timer + dt)
+        reward = compute_reward(
+            cfg.reward, collided=collided, success=success, d_min=d_check, prev_dist=prev_dist, dist=dist, dt=dt
+        )
+        self.state = CrowdState(
+            robot_pos=robot_pos,
+            robot_vel=robot_vel,
+            robot_goal=s.robot_goal,
+            robot_theta=robot_theta,
+            robot_radius=s.robot_radius,
+            robot_v_pref=s.robot_v_pref,
+            pos=pos,
+            vel=vel,
+            goal=goal,
+            radius=s.radius,
+            v_pref=s.v_pref,
+            mask=s.mask,
+            is_static=s.is_static,
+            step_count=step_count,
+            goal_timer=goal_timer,
+        )
+        return StepResult(reward=reward, terminated=terminated, truncated=truncated, event=event, d_min=d_min)
+
+    def human_velocities(self, s: CrowdState) -> Tensor:
+        """(B, N, 2) new velocities of humans from state ``s`` (zero for static and padded agents).
+
+        The visible robot joins as one more agent with its current velocity; the velocity the
+        policy computes for it is dropped.
+        """
+        cfg = self.cfg
+        n = s.num_agents
+        moving = s.mask & ~s.is_static
+        if n == 0:
+            return torch.zeros_like(s.pos)
+        visible = cfg.robot.visible
+        if cfg.human_policy == "orca":
+            d = s.goal - s.pos
+            # d / |d| if |d| > 1 else d  ==  d / max(|d|, 1)
+            pref = d / torch.linalg.vector_norm(d, dim=-1, keepdim=True).clamp_min(1.0)
+            pref = torch.where(moving.unsqueeze(-1), pref, 0.0)
+            pos, vel, radius, max_speed, mask = s.pos, s.vel, s.radius + self._orca_pad, s.v_pref, s.mask
+            if visible:
+                pos = torch.cat((pos, s.robot_pos.unsqueeze(1)), 1)
+                vel = torch.cat((vel, s.robot_vel.unsqueeze(1)), 1)
+                pref = torch.cat((pref, s.robot_vel.unsqueeze(1)), 1)
+                radius = torch.cat((radius, (s.robot_radius + self._orca_pad).unsqueeze(1)), 1)
+                max_speed = torch.cat((max_speed, s.robot_v_pref.unsqueeze(1)), 1)
+                mask = torch.cat((mask, torch.ones_like(mask[:, :1])), 1)
+            o = cfg.orca
+            new = orca_step(
+                pos,
+                vel,
+                pref,
+                radius,
+                max_speed,
+                mask,
+                neighbor_dist=o.neighbor_dist,
+                max_neighbors=o.max_neighbors,
+                time_horizon=o.time_horizon,
+                dt=self.dt,
+            )
+        else:
+            pos, vel, goal, radius, v_pref, mask = s.pos, s.vel, s.goal, s.radius, s.v_pref, s.mask
+            if visible:
+                pos = torch.cat((pos, s.robot_pos.unsqueeze(1)), 1)
+                vel = torch.cat((vel, s.robot_vel.unsqueeze(1)), 1)
+                goal = torch.cat((goal, s.robot_goal.unsqueeze(1)), 1)
+                radius = torch.cat((radius, s.robot_radius.unsqueeze(1)), 1)
+                v_pref = torch.cat((v_pref, s.robot_v_pref.unsqueeze(1)), 1)
+                mask = torch.cat((mask, torch.ones_like(mask[:, :1])), 1)
+            sf = cfg.sf
+            new = sf_step(pos, vel, goal, radius, v_pref, mask, A=sf.A, B=sf.B, KI=sf.KI, dt=self.dt)
+        return torch.where(moving.unsqueeze(-1), new[:, :n], 0.0)
+
+    def _update_goals(
+        self, gen: torch.Generator, s: CrowdState, pos: Tensor, robot_pos: Tensor, timer: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """Human goal re-draws after the move; returns the goals and the periodic timer."""
+        cfg = self.cfg
+        goal = s.goal
+        moving = s.mask & ~s.is_static
+        candidates = None
+        arrived = periodic = None
+        if cfg.end_goal_change_prob > 0:
+            arrived = moving & (torch.linalg.vector_norm(pos - goal, dim=-1) < s.radius)
+            candidates = arrived
+        if cfg.goal_change_interval > 0 and cfg.goal_change_prob > 0:
+            # Half a step of tolerance against float drift of the accumulated timer.
+            tick = timer >= cfg.goal_change_interval - 0.5 * self.dt
+            timer = torch.where(tick, 0.0, timer)
+            periodic = moving & tick.unsqueeze(-1)
+            candidates = periodic if candidates is None else candidates | periodic
+        if candidates is None or not bool(candidates.any()):
+            return goal, timer
+        u = torch.rand((2, *moving.shape), generator=gen, device=self.device, dtype=self.dtype)
+        which = torch.zeros_like(moving)
+        if arrived is not None:
+            which = which | (arrived & (u[0] < cfg.end_goal_change_prob))
+        if periodic is not None:
+            which = which | (periodic & (u[1] < cfg.goal_change_prob))
+        if not bool(which.any()):
+            return goal, timer
+        new = redraw_goals(
+            gen, cfg, pos, goal, s.radius, s.mask, s.is_static, which, robot_pos=robot_pos, robot_goal=s.robot_goal
+        )
+        return torch.where(which.unsqueeze(-1), new.to(goal.dtype), goal), timer
+
+    def distance_now(self) -> Tensor:
+        """(B,) robot-agent boundary distance of the current state (used after a reset)."""
+        s = self.state
+        return pre_step_distance(s.robot_pos, s.robot_radius, s.pos, s.radius, s.mask)

@@ -1,0 +1,38 @@
+"""Subprocess smoke of each recipe with tiny settings, checking what they write."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from conftest import REPO_ROOT as REPO
+
+
+def _run(*args: str, cwd=REPO) -> subprocess.CompletedProcess:
+    out = subprocess.run([sys.executable, *args], cwd=cwd, capture_output=True, text=True, timeout=300,
+                         env={"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"})
+    assert out.returncode == 0, out.stderr[-3000:]
+    return out
+
+
+def test_demo_writes_consistent_report(tmp_path):
+    out = _run("recipes/demo.py", "env=tiny", "demo_episodes=6", f"hydra.run.dir={tmp_path}")
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["episodes"] == 6 and metrics["humans"] == 3
+    rates = [metrics[f"{k}_rate"] for k in ("success", "collision", "timeout")]
+    assert abs(sum(rates) - 1.0) < 1e-6  # every episode ends in exactly one event
+    assert 0 < metrics["mean_steps"] <= 20  # tiny: 5 s at 0.25 s
+    png = (tmp_path / "trajectory.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
+    assert str(tmp_path / "metrics.json") in out.stdout  # the report path is printed
+    assert (tmp_path / "config.yaml").exists()
+
+
+def test_bench_env_prints_one_json_line_per_configuration():
+    out = _run("recipes/bench_env.py", "--env", "tiny", "--batch", "1", "8", "--humans", "3",
+               "--human-policy", "orca", "sf", "--steps", "5", "--warmup", "1")
+    lines = [json.loads(line) for line in out.stdout.strip().splitlines()]
+    assert [(r["batch"], r["human_policy"]) for r in lines] == [(1, "orca"), (1, "sf"), (8, "orca"), (8, "sf")]
+    for r in lines:
+        assert {"batch", "humans", "human_policy", "threads", "device", "env_steps_per_s", "peak_rss_mb"} <= r.keys()
+        assert r["env_steps_per_s"] > 0 and r["peak_rss_mb"] > 0 and r["humans"] == 3
