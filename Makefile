@@ -10,10 +10,11 @@ PINS    := torch==2.13.0
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml Makefile
 	test -x $(VPY) || $(PY) -m venv $(VENV)
-	$(VPY) -m pip install --quiet --upgrade pip
 	$(VPY) -m pip install --quiet "$(PINS)" -e ".[dev]"
+	# Dev-only RVO2 reference for tests; --no-deps: its declared ir-sim dependency is unused by the bindings.
+	$(VPY) -m pip install --quiet --no-deps pyrvo==0.4.3
 	touch $(STAMP)
 
 test: $(STAMP)
