@@ -11,6 +11,13 @@ batch_size: 1  # number of parallel envs B in one CrowdNavEnv (batch_size=(B,))
 threads: 1  # torch intra-op threads (torch.set_num_threads); 1 is fastest for small batches on CPU
 history: 6  # frames T kept by HistoryTransform under ("hist", key); 0 disables the history window
 demo_episodes: 16  # episodes (parallel envs) rolled out by recipes/demo.py
+eval:  # the evaluation protocol (navidiff.eval.evaluate; design.md section 5)
+  episodes: 500  # test episodes per setting, all batched in one env seeded from the test stream
+  humans: [5, 10, 15]  # human counts of the settings (Table I columns)
+  discomfort_dist: 0.25  # m, discomfort threshold of the metrics and of the social score
+  gamma: 0.99  # discount of the reported return, exponent t * dt * v_pref (CrowdNav)
+  bootstrap: 1000  # bootstrap resamples for the intervals of means
+  bootstrap_seed: 0  # seed of the bootstrap resampling
 output_dir: outputs  # root folder of single runs; multiruns go under multirun/
 
 hydra:  # Hydra's own settings

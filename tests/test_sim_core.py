@@ -10,7 +10,7 @@ import torch
 from omegaconf import OmegaConf
 
 from navidiff import keys
-from navidiff.sim.collision import check_collision, pairwise_swept_distance, pre_step_distance, swept_distance
+from navidiff.sim.collision import pairwise_swept_distance, pre_step_distance, swept_distance
 from navidiff.sim.config import EnvConfig, RewardConfig, RobotConfig
 from navidiff.sim.core import CrowdSim
 from navidiff.sim.kinematics import holonomic, robot_velocity, unicycle
@@ -116,11 +116,8 @@ def test_masked_agents_ignored_and_empty_is_inf() -> None:
     torch.testing.assert_close(swept_distance(rp, rv, rr, pos, vel, rad, mask, 0.25), t([2.4]))
     none = torch.zeros(1, 2, dtype=torch.bool)
     assert torch.isinf(pre_step_distance(rp, rr, pos, rad, none)).all()
-    d, hit = check_collision("pre_step", rp, rv, rr, pos, vel, rad, torch.ones(1, 2, dtype=torch.bool), 0.25)
+    d = pre_step_distance(rp, rr, pos, rad, torch.ones(1, 2, dtype=torch.bool))
     torch.testing.assert_close(d, t([-0.1]))
-    assert hit.item()
-    with pytest.raises(ValueError, match="env.collision_check"):
-        check_collision("exact", rp, rv, rr, pos, vel, rad, mask, 0.25)
 
 
 @pytest.mark.parametrize("mode", ["swept", "pre_step"])

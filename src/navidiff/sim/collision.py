@@ -15,7 +15,6 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from navidiff.sim.config import COLLISION_CHECKS
 
 
 def _masked_min(dist: Tensor, mask: Tensor) -> Tensor:
@@ -74,33 +73,3 @@ def pre_step_distance(robot_pos: Tensor, robot_radius: Tensor, pos: Tensor, radi
     """(B,) minimum boundary distance at the given (pre-step) positions."""
     centre = torch.linalg.vector_norm(pos - robot_pos.unsqueeze(-2), dim=-1)
     return _masked_min(centre - radius - robot_radius.unsqueeze(-1), mask)
-
-
-def check_collision(
-    mode: str,
-    robot_pos: Tensor,
-    robot_vel: Tensor,
-    robot_radius: Tensor,
-    pos: Tensor,
-    vel: Tensor,
-    radius: Tensor,
-    mask: Tensor,
-    dt: float,
-) -> tuple[Tensor, Tensor]:
-    """Distance of the configured check and the collision flag.
-
-    Args:
-        mode: ``"swept"`` or ``"pre_step"``.
-        robot_pos, robot_vel, robot_radius, pos, vel, radius, mask, dt: as in
-            :func:`swept_distance` (velocities are ignored by ``pre_step``).
-
-    Returns:
-        ``d_min`` (B,) and ``collided = d_min < 0`` (B,) bool.
-    """
-    if mode == "swept":
-        d_min = swept_distance(robot_pos, robot_vel, robot_radius, pos, vel, radius, mask, dt)
-    elif mode == "pre_step":
-        d_min = pre_step_distance(robot_pos, robot_radius, pos, radius, mask)
-    else:
-        raise ValueError(f"env.collision_check={mode!r}: expected one of {COLLISION_CHECKS}")
-    return d_min, d_min < 0

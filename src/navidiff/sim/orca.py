@@ -239,44 +239,40 @@ def _lp2(
 def _lp3(ln: Lines, begin: Tensor, radius: Tensor, rx: Tensor, ry: Tensor) -> tuple[Tensor, Tensor]:
     """RVO2's 3-D fallback: the velocity that least penetrates the violated half-planes.
 
-    RVO2 walks the lines from ``begin`` on and, whenever the current result penetrates line ``i``
-    deeper than the running ``distance``, replaces it by the solution of a 2-D program on the
-    lines ``j < i`` projected onto line ``i``. That program does not depend on the current
-    result, so it is solved here for every candidate ``(i, agent)`` pair in one batch; the
-    sequential walk then only picks candidates, exactly as RVO2 would.
+    RVO2 walks the lines from ``begin`` on; whenever the current result penetrates line ``i``
+    deeper than the running ``distance``, it replaces the result by the solution of a 2-D program
+    on the lines ``j < i`` projected onto line ``i`` (solved here for those agents only).
 
     Shapes: lines (K, S), begin/radius/rx/ry (S,).
     """
-    k, s = ln.act.shape
-    line_ids = torch.arange(k, device=rx.device).unsqueeze(-1)
-    cand = (ln.act > 0) & (line_ids >= begin)  # (K, S) lines the walk may visit
-    ii, ss = cand.nonzero(as_tuple=True)
-    sub = ln.take(ss)  # (K, P): every line of each pair's agent
-    dix, diy, pix, piy = ln.dx[ii, ss], ln.dy[ii, ss], ln.px[ii, ss], ln.py[ii, ss]
-    det_ij = dix * sub.dy - diy * sub.dx
-    par = (det_ij.abs() <= RVO_EPSILON).to(det_ij.dtype)
-    same_way = ((dix * sub.dx + diy * sub.dy) > 0).to(det_ij.dtype)
-    keep = sub.act * (line_ids < ii).to(det_ij.dtype) * (1.0 - par * same_way)
-    tcoef = (sub.dx * (piy - sub.py) - sub.dy * (pix - sub.px)) / (det_ij + par)
-    qx = _blend(par, 0.5 * (pix + sub.px), pix + tcoef * dix)
-    qy = _blend(par, 0.5 * (piy + sub.py), piy + tcoef * diy)
-    ex, ey = sub.dx - dix, sub.dy - diy
-    e_len = (ex * ex + ey * ey).sqrt().clamp_min(1e-30)
-    proj = Lines.stack(ex / e_len * keep, ey / e_len * keep, qx * keep, qy * keep, keep)
-    n_proj = int(ii.max()) if ii.numel() else 0
-    cx, cy, fail = _lp2(proj, radius.index_select(0, ss), -diy, dix, True, n_lines=n_proj)
-    # A failed projected program "should in principle not happen"; RVO2 then keeps its result.
-    ok = torch.zeros(k, s, dtype=rx.dtype, device=rx.device).index_put_((ii, ss), (fail == k).to(rx.dtype))
-    tab_x = torch.zeros(k, s, dtype=rx.dtype, device=rx.device).index_put_((ii, ss), cx)
-    tab_y = torch.zeros(k, s, dtype=rx.dtype, device=rx.device).index_put_((ii, ss), cy)
-    candf = cand.to(rx.dtype)
+    k, _ = ln.act.shape
     distance = torch.zeros_like(rx)
+    line_ids = torch.arange(k, device=rx.device).unsqueeze(-1)
     for i in range(int(begin.min()), k):
-        dx, dy, px, py = ln.dx[i], ln.dy[i], ln.px[i], ln.py[i]
-        visit = candf[i] * (dx * (py - ry) - dy * (px - rx) > distance).to(rx.dtype)
-        take = visit * ok[i]
-        rx, ry = torch.lerp(rx, tab_x[i], take), torch.lerp(ry, tab_y[i], take)
-        distance = torch.lerp(distance, dx * (py - ry) - dy * (px - rx), visit)
+        dist_i = ln.dx[i] * (ln.py[i] - ry) - ln.dy[i] * (ln.px[i] - rx)
+        visit = (ln.act[i] > 0) & (begin <= i) & (dist_i > distance)
+        rows = visit.nonzero().squeeze(-1)
+        if rows.numel() == 0:
+            continue
+        sub = ln.take(rows, i + 1)  # lines 0..i of the visited agents
+        dix, diy, pix, piy = sub.dx[i], sub.dy[i], sub.px[i], sub.py[i]
+        det_ij = dix * sub.dy - diy * sub.dx  # (i + 1, R)
+        par = (det_ij.abs() <= RVO_EPSILON).to(det_ij.dtype)
+        same_way = ((dix * sub.dx + diy * sub.dy) > 0).to(det_ij.dtype)
+        keep = sub.act * (line_ids[: i + 1] < i).to(det_ij.dtype) * (1.0 - par * same_way)
+        tcoef = (sub.dx * (piy - sub.py) - sub.dy * (pix - sub.px)) / (det_ij + par)
+        qx = _blend(par, 0.5 * (pix + sub.px), pix + tcoef * dix)
+        qy = _blend(par, 0.5 * (piy + sub.py), piy + tcoef * diy)
+        ex, ey = sub.dx - dix, sub.dy - diy
+        e_len = (ex * ex + ey * ey).sqrt().clamp_min(1e-30)
+        proj = Lines.stack(ex / e_len * keep, ey / e_len * keep, qx * keep, qy * keep, keep)
+        nx, ny, fail = _lp2(proj, radius.index_select(0, rows), -diy, dix, True, n_lines=i)
+        # A failed projected program "should in principle not happen"; RVO2 then keeps its result.
+        okf = (fail > i).to(rx.dtype)
+        nx = torch.lerp(rx.index_select(0, rows), nx, okf)
+        ny = torch.lerp(ry.index_select(0, rows), ny, okf)
+        rx, ry = rx.index_copy(0, rows, nx), ry.index_copy(0, rows, ny)
+        distance = distance.index_copy(0, rows, dix * (piy - ny) - diy * (pix - nx))
     return rx, ry
 
 
