@@ -2,6 +2,7 @@
 defaults:  # one option per group; override on the CLI with group=option
   - env: navistar  # simulator settings (conf/env/*.yaml), fills the `env` node = EnvConfig
   - reward: navistar  # reward terms (conf/reward/*.yaml), written into `env.reward`
+  - policy: linear  # non-learned robot policy for recipes/evaluate.py (conf/policy/*.yaml)
   - _self_  # fields below override the groups above
 
 seed: 0  # seed of the env generator (and of everything a recipe seeds); null draws a fresh one
@@ -18,6 +19,8 @@ eval:  # the evaluation protocol (navidiff.eval.evaluate; design.md section 5)
   gamma: 0.99  # discount of the reported return, exponent t * dt * v_pref (CrowdNav)
   bootstrap: 1000  # bootstrap resamples for the intervals of means
   bootstrap_seed: 0  # seed of the bootstrap resampling
+  render_episodes: [0]  # test episodes drawn as trajectory figures per setting ([] for none)
+  gif: false  # also write an animated GIF of the first rendered episode of each setting
 output_dir: outputs  # root folder of single runs; multiruns go under multirun/
 
 hydra:  # Hydra's own settings

@@ -11,11 +11,12 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-HUMAN_POLICIES = ("orca", "sf")
+HUMAN_POLICIES = ("orca", "sf", "replay")
 SCENARIOS = ("circle_crossing", "square_crossing")
 KINEMATICS = ("holonomic", "unicycle")
 COLLISION_CHECKS = ("swept", "pre_step")
 REWARDS = ("navistar", "crowdnav")
+REPLAY_SCENES = ("eth", "hotel", "univ", "zara1", "zara2")  # envs/replay/<scene>.yaml
 
 
 @dataclass
@@ -55,6 +56,14 @@ class RewardConfig:
 
 
 @dataclass
+class ReplayConfig:
+    """Recorded-crowd replay (``human_policy="replay"``; docs/replay.md)."""
+
+    scene: str = "zara1"  # one of REPLAY_SCENES: envs/replay/<scene>.yaml
+    data_dir: str = "../shared/data/ethucy"  # ETH/UCY folder; relative paths resolve against the repo root
+
+
+@dataclass
 class EnvConfig:
     time_step: float = 0.25  # s, zero-order hold of the action
     time_limit: float = 50.0  # s, truncation
@@ -80,6 +89,7 @@ class EnvConfig:
     sf: SocialForceConfig = field(default_factory=SocialForceConfig)
     robot: RobotConfig = field(default_factory=RobotConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)  # used by human_policy="replay" only
 
     @property
     def max_steps(self) -> int:
@@ -110,7 +120,8 @@ def _build(cls: type, d: dict, prefix: str) -> Any:
             continue
         if key not in fields:
             raise ValueError(f"{prefix}: unknown field {key!r}; allowed fields: {sorted(fields)}")
-        sub = {"orca": OrcaConfig, "sf": SocialForceConfig, "robot": RobotConfig, "reward": RewardConfig}
+        sub = {"orca": OrcaConfig, "sf": SocialForceConfig, "robot": RobotConfig, "reward": RewardConfig,
+               "replay": ReplayConfig}
         if key in sub and cls is EnvConfig:
             value = _build(sub[key], dict(value), prefix=f"{prefix}.{key}")
         elif key.endswith("_range"):

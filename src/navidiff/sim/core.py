@@ -4,11 +4,12 @@ One :meth:`CrowdSim.step` (see docs/simulator.md, "Simulator step"):
 
 a. robot velocity and heading from the action (``sim/kinematics.py``);
 b. new human velocities from the configured policy (ORCA or social force), computed from the
-   pre-step state; the robot is an extra agent only when ``robot.visible``;
+   pre-step state; the robot is an extra agent only when ``robot.visible``; with ``replay`` the
+   humans move onto their next recorded positions instead (``sim/replay.py``);
 c. robot-agent boundary distance over the step (``sim/collision.py``);
 d. positions ``p += v * dt``;
 e. success (``|p_r - g_r| < r_r`` after the move), collision, timeout (truncation);
-f. human goal re-draws (on arrival, and every ``goal_change_interval`` seconds);
+f. human goal re-draws (on arrival, and every ``goal_change_interval`` seconds; never in replay);
 g. reward (``sim/rewards.py``).
 
 Everything is plain torch on the device and dtype given at construction; randomness only comes
@@ -16,6 +17,7 @@ from the generator passed to :meth:`reset` / :meth:`step`.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import torch
@@ -26,6 +28,7 @@ from navidiff.sim.collision import pre_step_distance, swept_distance
 from navidiff.sim.config import COLLISION_CHECKS, HUMAN_POLICIES, EnvConfig
 from navidiff.sim.kinematics import robot_velocity
 from navidiff.sim.orca import orca_step
+from navidiff.sim.replay import ReplayTracks, load_replay, scatter_rows
 from navidiff.sim.rewards import compute_reward
 from navidiff.sim.scenarios import Scene, redraw_goals, sample_scene
 from navidiff.sim.social_force import sf_step
@@ -88,6 +91,11 @@ class CrowdSim:
         self._orca_pad = cfg.orca.radius_inflation + cfg.orca.safety_space
         self.state = CrowdState.zeros(self.batch_size, self.num_agents, self.device, dtype)
         self._started = False
+        # replay: the recorded crowd, and each env's grid index into it (advanced by every step)
+        self.replay: ReplayTracks | None = None
+        if cfg.human_policy == "replay":
+            self.replay = load_replay(cfg, self.device, dtype)
+        self.replay_index = torch.zeros(self.batch_size, dtype=torch.long, device=self.device)
 
     # --- reset -----------------------------------------------------------------------------------
     def reset(self, gen: torch.Generator, env_mask: Tensor | None = None) -> CrowdState:
@@ -108,7 +116,12 @@ class CrowdSim:
             k = int(env_mask.sum())
             if k == 0:
                 return self.state
-        sub = self._state_from_scene(sample_scene(gen, self.cfg, k, self.device, self.dtype), k)
+        if self.replay is None:
+            sub = self._state_from_scene(sample_scene(gen, self.cfg, k, self.device, self.dtype), k)
+        else:
+            scene, index, vel = self.replay.sample(gen, self.cfg, k, self.dtype)
+            sub = dataclasses.replace(self._state_from_scene(scene, k), vel=vel)
+            self.replay_index = index if env_mask is None else scatter_rows(env_mask, index, self.replay_index)
         self.state = sub if k == self.batch_size else self.state.scatter(env_mask, sub)
         self._started = True
         return self.state
@@ -152,7 +165,11 @@ class CrowdSim:
         cfg, s, dt = self.cfg, self.state, self.dt
         action = action.to(device=self.device, dtype=self.dtype)
         robot_vel, robot_theta = robot_velocity(cfg.robot, action, s.robot_v_pref, s.robot_theta, dt)
-        vel = self.human_velocities(s)
+        crowd = None
+        if self.replay is None:
+            vel = self.human_velocities(s)
+        else:
+            self.replay_index, vel, crowd = self.replay.step(s, self.replay_index, cfg)
 
         d_min = swept_distance(s.robot_pos, robot_vel, s.robot_radius, s.pos, vel, s.radius, s.mask, dt)
         if cfg.collision_check == "swept":
@@ -175,7 +192,10 @@ class CrowdSim:
             + success.long() * keys.EVENT_SUCCESS
             + truncated.long() * keys.EVENT_TIMEOUT
         )
-        goal, goal_timer = self._update_goals(gen, s, pos, robot_pos, s.goal_timer + dt)
+        if crowd is None:
+            goal, goal_timer = self._update_goals(gen, s, pos, robot_pos, s.goal_timer + dt)
+        else:
+            goal, goal_timer = crowd["goal"], s.goal_timer + dt
         reward = compute_reward(
             cfg.reward, collided=collided, success=success, d_min=d_check, prev_dist=prev_dist, dist=dist, dt=dt
         )
@@ -196,6 +216,8 @@ class CrowdSim:
             step_count=step_count,
             goal_timer=goal_timer,
         )
+        if crowd is not None:  # the recorded crowd after the step (presence changes over time)
+            self.state = dataclasses.replace(self.state, **crowd)
         return StepResult(reward=reward, terminated=terminated, truncated=truncated, event=event, d_min=d_min)
 
     def human_velocities(self, s: CrowdState) -> Tensor:
@@ -205,6 +227,8 @@ class CrowdSim:
         policy computes for it is dropped.
         """
         cfg = self.cfg
+        if self.replay is not None:
+            raise RuntimeError("env.human_policy='replay': humans follow recorded tracks, they have no policy")
         n = s.num_agents
         moving = s.mask & ~s.is_static
         if n == 0:

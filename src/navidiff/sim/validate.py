@@ -25,6 +25,7 @@ from navidiff.sim.config import (
     COLLISION_CHECKS,
     HUMAN_POLICIES,
     KINEMATICS,
+    REPLAY_SCENES,
     REWARDS,
     SCENARIOS,
     EnvConfig,
@@ -146,6 +147,25 @@ def _check_feasibility(cfg: EnvConfig, c: _Checker) -> None:
             )
 
 
+def _check_replay(cfg: EnvConfig, c: _Checker) -> None:
+    """``env.replay.*`` values, and what a recorded crowd cannot do (docs/replay.md).
+
+    Whether the data folder and files exist is checked when the tracks are loaded (env start-up).
+    """
+    c.choice("replay.scene", cfg.replay.scene, REPLAY_SCENES, "replay scene")
+    if not isinstance(cfg.replay.data_dir, str) or not cfg.replay.data_dir:
+        c.fail("replay.data_dir", cfg.replay.data_dir, "must be a non-empty path")
+    if cfg.human_policy != "replay":
+        return
+    if cfg.num_static != 0:
+        c.fail("num_static", cfg.num_static, "must be 0 with env.human_policy='replay' (no obstacle layout)")
+    if cfg.randomize_attributes is True:
+        c.fail("randomize_attributes", True,
+               "must be false with env.human_policy='replay' (replayed humans have env.human_radius)")
+    if cfg.robot.visible is True:
+        c.fail("robot.visible", True, "must be false with env.human_policy='replay' (recorded humans cannot react)")
+
+
 def validate_env_config(cfg: EnvConfig) -> None:
     """Checks every field of `cfg`; raises one ValueError listing all violations.
 
@@ -209,7 +229,9 @@ def validate_env_config(cfg: EnvConfig) -> None:
     c.nonneg("reward.discomfort_scale", w.discomfort_scale)
     c.nonneg("reward.progress_scale", w.progress_scale)
 
-    if ok_counts and ok_geom and not c.errors:
+    _check_replay(cfg, c)
+    # replayed crowds come from the recording, not from the circle / square sampler
+    if ok_counts and ok_geom and not c.errors and cfg.human_policy != "replay":
         _check_feasibility(cfg, c)
     if c.errors:
         raise ValueError("\n".join(c.errors) if len(c.errors) == 1 else

@@ -1,0 +1,37 @@
+"""Evaluate a robot policy on the fixed test episodes (500 per setting, 5 / 10 / 15 humans).
+
+    python recipes/evaluate.py policy=orca
+    python recipes/evaluate.py policy=social_force eval.humans=[10] eval.episodes=100
+    python recipes/evaluate.py --multirun policy=orca,social_force,linear
+
+Writes metrics.json, table.md and episodes.csv into the Hydra run folder and prints the table.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from navidiff.envs.factory import apply_threads, to_env_config
+from navidiff.eval.evaluate import evaluate
+from navidiff.policies.factory import make_policy
+
+CONF = str(Path(__file__).resolve().parents[1] / "conf")
+
+
+@hydra.main(version_base=None, config_path=CONF, config_name="config")
+def main(cfg: DictConfig) -> None:
+    apply_threads(cfg)
+    out = Path(HydraConfig.get().runtime.output_dir)
+    env_cfg = to_env_config(cfg.env).validate()
+    policy = make_policy(cfg.policy, env_cfg)
+    OmegaConf.save(cfg, out / "config.yaml")
+    result = evaluate(policy, cfg, out, policy_name=str(cfg.policy.name))
+    print((out / "table.md").read_text())
+    print(f"evaluated in {result['seconds']:.1f} s\nreport: {out / 'metrics.json'}")
+
+
+if __name__ == "__main__":
+    main()

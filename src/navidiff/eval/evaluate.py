@@ -1,0 +1,167 @@
+"""One evaluation protocol for every policy: the same fixed test episodes, the same metrics.
+
+``evaluate(policy, cfg, out_dir)`` runs a robot policy (any TensorDictModule writing
+``"action"`` from the env observation) on ``eval.episodes`` test episodes (500 by default) for
+each human count of ``eval.humans`` (5 / 10 / 15 by default), batched: all episodes of a
+setting are the envs of one ``CrowdNavEnv``, seeded from the **test seed stream**
+(``TEST_SEED_BASE``), which no training code draws from. The scenes of episode ``i`` therefore
+depend only on (setting, ``i``, episodes), never on the policy. Writes into ``out_dir``:
+
+- ``metrics.json``: every summary number with its interval per setting, the composed config, the
+  git revision, the seeds, the social score version;
+- ``table.md``: the paper's Table I layout (success rate and social score at each human count);
+- ``episodes.csv``: one row per episode and setting;
+- ``chart.png``: success / collision / timeout rate and social score per setting (Fig. 3 style);
+- ``trajectory_h<humans>_ep<i>.png`` for each episode of ``eval.render_episodes`` (Fig. 4 style),
+  and ``episode_h<humans>_ep<i>.gif`` of the first of them when ``eval.gif`` is true.
+
+``eval.humans: null`` evaluates the env's own ``num_humans`` only (replay scenes, where it is the
+slot count of the recording).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict.nn import TensorDictModule
+from tqdm import tqdm
+
+from navidiff import keys
+from navidiff.envs.factory import make_env
+from navidiff.eval.metrics import SOCIAL_SCORE_VERSION, per_episode, summarize
+from navidiff.eval.render import animate_episode, bar_chart, plot_episode
+from navidiff.eval.report import table_markdown
+from navidiff.eval.rollout import rollout_events
+
+TEST_SEED_BASE = 2_000_000_000  # test stream; training and validation seeds stay far below it
+REPO_ROOT = Path(__file__).resolve().parents[3]
+
+
+def test_seed(humans: int) -> int:
+    """Seed of the test setting with ``humans`` humans (identical for every policy)."""
+    return TEST_SEED_BASE + int(humans)
+
+
+def git_revision() -> str:
+    """``git describe``-like revision of the repo (``-dirty`` when modified), or ``unknown``."""
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True,
+                             timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO_ROOT,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        return (rev + ("-dirty" if dirty else "")) if rev else "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def evaluate_setting(
+    policy: TensorDictModule, cfg: DictConfig, humans: int, episodes: int,
+    on_step: Callable[[int], None] | None = None,
+) -> tuple[dict[str, Any], dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    """Run ``episodes`` test episodes with ``humans`` humans; returns summary, per-episode values, record."""
+    env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
+    env_cfg["num_humans"] = int(humans)
+    env = make_env(env_cfg, batch_size=episodes, device=cfg.device, dtype=cfg.dtype, seed=test_seed(humans),
+                   transforms=False)
+    ev = cfg.eval
+    with torch.no_grad():
+        record = rollout_events(env, policy, on_step=on_step)
+    values = per_episode(record, discomfort_dist=float(ev.discomfort_dist), gamma=float(ev.gamma))
+    summary = summarize(values, bootstrap=int(ev.bootstrap), seed=int(ev.bootstrap_seed))
+    return summary, values, record
+
+
+def evaluate(
+    policy: TensorDictModule, cfg: DictConfig, out_dir: str | Path, policy_name: str,
+    humans: Sequence[int] | None = None, progress: bool = True,
+) -> dict[str, Any]:
+    """Evaluate ``policy`` on every setting and write metrics.json, table.md and episodes.csv."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if humans is None:
+        humans = cfg.eval.humans if cfg.eval.humans is not None else [cfg.env.num_humans]
+    humans = [int(h) for h in humans]
+    episodes = int(cfg.eval.episodes)
+    settings: dict[str, Any] = {}
+    rows: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    for h in humans:
+        bar = tqdm(total=episodes, desc=f"{policy_name} humans={h}", unit="ep", disable=not progress, leave=False)
+        summary, values, record = evaluate_setting(policy, cfg, h, episodes,
+                                                   on_step=lambda done: bar.update(done - bar.n))
+        bar.close()
+        _render(record, summary, cfg.eval, out, h)
+        summary["seed"] = test_seed(h)
+        settings[str(h)] = summary
+        rows.extend(_episode_rows(h, values))
+    result = {
+        "policy": policy_name,
+        "social_score_version": SOCIAL_SCORE_VERSION,
+        "episodes_per_setting": episodes,
+        "humans": humans,
+        "settings": settings,
+        "test_seed_base": TEST_SEED_BASE,
+        "git": git_revision(),
+        "torch": torch.__version__,
+        "seconds": round(time.perf_counter() - t0, 3),
+        "config": OmegaConf.to_container(cfg, resolve=True),
+    }
+    _write_json(out / "metrics.json", result)
+    (out / "table.md").write_text(table_markdown([result]))
+    bar_chart({f"{policy_name} ({h})": s for h, s in settings.items()}, out / "chart.png",
+              title=f"{policy_name}: {episodes} test episodes per setting")
+    _write_csv(out / "episodes.csv", rows)
+    return result
+
+
+def _render(record: dict[str, torch.Tensor], summary: dict[str, Any], ev: DictConfig, out: Path, humans: int) -> None:
+    """Trajectory figures (and optionally a GIF) of the chosen test episodes of one setting."""
+    chosen = [int(i) for i in (ev.render_episodes or []) if int(i) < int(record["event"].shape[0])]
+    for n, i in enumerate(chosen):
+        name = keys.EVENT_NAMES[int(record["event"][i])]
+        plot_episode(record, i, out / f"trajectory_h{humans}_ep{i}.png", title=f"{humans} humans, episode {i}: {name}")
+        if ev.gif and n == 0:
+            animate_episode(record, i, out / f"episode_h{humans}_ep{i}.gif", title=f"{humans} humans, episode {i}")
+
+
+def _episode_rows(humans: int, values: dict[str, torch.Tensor]) -> list[dict[str, Any]]:
+    cols = {k: v.detach().cpu().tolist() for k, v in values.items() if v.dim() == 1}
+    n = len(next(iter(cols.values())))
+    return [{"humans": humans, "episode": i, **{k: c[i] for k, c in cols.items()}} for i in range(n)]
+
+
+def _clean(x: Any) -> Any:
+    """NaN / inf -> None so that metrics.json is strict JSON."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    return x
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(_clean(obj), indent=2, allow_nan=False))
+    tmp.replace(path)
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    if not rows:
+        return
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()})
+
+
+__all__ = ["TEST_SEED_BASE", "evaluate", "evaluate_setting", "git_revision", "test_seed"]

@@ -1,0 +1,109 @@
+"""The evaluation protocol: fixed test episodes, reproducible numbers, the files a paper needs."""
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from conftest import REPO_ROOT
+from navidiff.envs import make_env_config
+from navidiff.envs.factory import to_env_config
+from navidiff.eval.evaluate import TEST_SEED_BASE, evaluate, evaluate_setting
+from navidiff.eval.report import load_results, table_markdown
+from navidiff.policies import make_policy
+
+OVERRIDES = ["env=tiny", "eval.episodes=12", "eval.humans=[2,3]", "eval.bootstrap=200", "eval.render_episodes=[1]"]
+
+
+def _cfg(*extra: str):
+    return make_env_config([*OVERRIDES, *extra])
+
+
+def _policy(cfg, name: str):
+    c = make_env_config([*OVERRIDES, f"policy={name}"])
+    return make_policy(c.policy, to_env_config(cfg.env))
+
+
+@pytest.fixture(scope="module")
+def orca_run(tmp_path_factory):
+    cfg = _cfg("policy=orca")
+    out = tmp_path_factory.mktemp("orca")
+    result = evaluate(_policy(cfg, "orca"), cfg, out, policy_name="orca", progress=False)
+    return cfg, out, result
+
+
+def test_same_run_twice_gives_identical_numbers(orca_run, tmp_path):
+    cfg, out, first = orca_run
+    second = evaluate(_policy(cfg, "orca"), cfg, tmp_path, policy_name="orca", progress=False)
+    a = json.loads((out / "metrics.json").read_text())
+    b = json.loads((tmp_path / "metrics.json").read_text())
+    assert a["settings"] == b["settings"] and first["settings"] == second["settings"]
+    assert (out / "episodes.csv").read_text() == (tmp_path / "episodes.csv").read_text()
+
+
+def test_every_policy_sees_the_same_test_episodes():
+    cfg = _cfg()
+    rec = {name: evaluate_setting(_policy(cfg, name), cfg, 3, 12)[2] for name in ("linear", "orca")}
+    assert torch.equal(rec["linear"]["robot"][:, 0], rec["orca"]["robot"][:, 0])
+    assert torch.equal(rec["linear"]["agents"][:, 0], rec["orca"]["agents"][:, 0])
+    assert torch.equal(rec["linear"]["goal"], rec["orca"]["goal"])
+    # ... and the policies really differ in what they do with them.
+    assert not torch.equal(rec["linear"]["robot"][:, 5], rec["orca"]["robot"][:, 5])
+
+
+def test_outputs_carry_numbers_config_and_provenance(orca_run):
+    cfg, out, result = orca_run
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["social_score_version"] == "navidiff-ss-v1" and m["policy"] == "orca"
+    assert m["config"]["env"]["num_humans"] == cfg.env.num_humans and m["git"]
+    assert set(m["settings"]) == {"2", "3"}
+    for h, s in m["settings"].items():
+        assert s["seed"] == TEST_SEED_BASE + int(h) and s["episodes"] == 12
+        assert s["successes"] + s["collisions"] + s["timeouts"] + s["unfinished"] == 12
+        lo, hi = s["success_rate_ci"]
+        assert lo <= s["success_rate"] <= hi
+    with (out / "episodes.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 24 and {r["humans"] for r in rows} == {"2", "3"}
+    succ = sum(r["success"] == "True" for r in rows if r["humans"] == "3")
+    assert succ == m["settings"]["3"]["successes"]
+    table = (out / "table.md").read_text()
+    assert "| Method | SR 2 | SR 3 | SS 2 | SS 3 |" in table and "| orca |" in table
+    for name in ("chart.png", "trajectory_h2_ep1.png", "trajectory_h3_ep1.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_table_merges_runs_and_marks_missing_settings(orca_run):
+    _, out, result = orca_run
+    other = dict(result, policy="other", settings={"3": result["settings"]["3"]})
+    table = table_markdown([json.loads((out / "metrics.json").read_text()), other])
+    rows = [line for line in table.splitlines() if line.startswith("| other")]
+    assert len(rows) == 1 and rows[0].count("–") == 2  # no 2-human setting for "other"
+    sr = 100 * result["settings"]["3"]["success_rate"]
+    assert f"{sr:.1f} [" in rows[0]
+    with pytest.raises(FileNotFoundError, match="metrics.json"):
+        load_results([out / "nowhere"])
+
+
+def test_evaluate_and_table_recipes(tmp_path):
+    env = {"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"}
+    runs = []
+    for name in ("linear", "social_force"):
+        run = tmp_path / name
+        out = subprocess.run([sys.executable, "recipes/evaluate.py", *OVERRIDES, f"policy={name}",
+                              f"hydra.run.dir={run}"], cwd=REPO_ROOT, capture_output=True, text=True,
+                             timeout=300, env=env)
+        assert out.returncode == 0, out.stderr[-3000:]
+        assert str(run / "metrics.json") in out.stdout and f"| {name} |" in out.stdout
+        runs.append(str(run))
+    out = subprocess.run([sys.executable, "recipes/table.py", *runs, "--out", str(tmp_path / "t.md"),
+                          "--chart", str(tmp_path / "c.png")],
+                         cwd=REPO_ROOT, capture_output=True, text=True, timeout=120, env=env)
+    assert out.returncode == 0, out.stderr[-3000:]
+    text = (tmp_path / "t.md").read_text()
+    assert "| linear |" in text and "| social_force |" in text
+    assert (tmp_path / "c.png").read_bytes()[:4] == b"\x89PNG"
