@@ -12,6 +12,7 @@ batch_size: 1  # number of parallel envs B in one CrowdNavEnv (batch_size=(B,))
 threads: 1  # torch intra-op threads (torch.set_num_threads); 1 is fastest for small batches on CPU
 history: 6  # frames T kept by HistoryTransform under ("hist", key); 0 disables the history window
 demo_episodes: 16  # episodes (parallel envs) rolled out by recipes/demo.py
+checkpoint: null  # evaluate a saved policy (torch.save of a TensorDictModule) instead of `policy`
 eval:  # the evaluation protocol (navidiff.eval.evaluate; design.md section 5)
   episodes: 500  # test episodes per setting, all batched in one env seeded from the test stream
   humans: [5, 10, 15]  # human counts of the settings (Table I columns)

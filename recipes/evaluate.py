@@ -3,6 +3,7 @@
     python recipes/evaluate.py policy=orca
     python recipes/evaluate.py policy=social_force eval.humans=[10] eval.episodes=100
     python recipes/evaluate.py --multirun policy=orca,social_force,linear
+    python recipes/evaluate.py checkpoint=path/to/policy.pt      # a saved TensorDictModule
 
 Writes metrics.json, table.md and episodes.csv into the Hydra run folder and prints the table.
 """
@@ -15,7 +16,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from navidiff.envs.factory import apply_threads, to_env_config
-from navidiff.eval.evaluate import evaluate
+from navidiff.eval.evaluate import evaluate, load_policy
 from navidiff.policies.factory import make_policy
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
@@ -26,9 +27,12 @@ def main(cfg: DictConfig) -> None:
     apply_threads(cfg)
     out = Path(HydraConfig.get().runtime.output_dir)
     env_cfg = to_env_config(cfg.env).validate()
-    policy = make_policy(cfg.policy, env_cfg)
+    if cfg.checkpoint:
+        policy, name = load_policy(cfg.checkpoint), Path(cfg.checkpoint).stem
+    else:
+        policy, name = make_policy(cfg.policy, env_cfg), str(cfg.policy.name)
     OmegaConf.save(cfg, out / "config.yaml")
-    result = evaluate(policy, cfg, out, policy_name=str(cfg.policy.name))
+    result = evaluate(policy, cfg, out, policy_name=name)
     print((out / "table.md").read_text())
     print(f"evaluated in {result['seconds']:.1f} s\nreport: {out / 'metrics.json'}")
 

@@ -12,7 +12,7 @@ import torch
 from conftest import REPO_ROOT
 from navidiff.envs import make_env_config
 from navidiff.envs.factory import to_env_config
-from navidiff.eval.evaluate import TEST_SEED_BASE, evaluate, evaluate_setting
+from navidiff.eval.evaluate import TEST_SEED_BASE, evaluate, evaluate_setting, load_policy
 from navidiff.eval.report import load_results, table_markdown
 from navidiff.policies import make_policy
 
@@ -107,3 +107,15 @@ def test_evaluate_and_table_recipes(tmp_path):
     text = (tmp_path / "t.md").read_text()
     assert "| linear |" in text and "| social_force |" in text
     assert (tmp_path / "c.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_checkpoint_policy_evaluates_like_the_module(orca_run, tmp_path):
+    cfg, out, result = orca_run
+    torch.save({"policy": _policy(cfg, "orca")}, tmp_path / "orca.pt")
+    again = evaluate(load_policy(tmp_path / "orca.pt"), cfg, tmp_path / "run", policy_name="orca", progress=False)
+    assert again["settings"] == result["settings"]
+    with pytest.raises(FileNotFoundError, match="missing.pt"):
+        load_policy(tmp_path / "missing.pt")
+    torch.save({"weights": 1}, tmp_path / "bad.pt")
+    with pytest.raises(TypeError, match="bad.pt"):
+        load_policy(tmp_path / "bad.pt")

@@ -61,6 +61,24 @@ def git_revision() -> str:
         return "unknown"
 
 
+def load_policy(path: str | Path) -> TensorDictModule:
+    """A policy saved with ``torch.save``: the module itself, or a dict holding it under ``"policy"``.
+
+    Raises ``FileNotFoundError`` naming the path when it is missing, ``TypeError`` when the file
+    holds no TensorDictModule. (Training checkpoints add their own format on top of this.)
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"checkpoint={str(path)!r}: no such file")
+    obj = torch.load(path, map_location="cpu", weights_only=False)
+    if isinstance(obj, dict) and "policy" in obj:
+        obj = obj["policy"]
+    if not isinstance(obj, TensorDictModule):
+        raise TypeError(f"checkpoint={str(path)!r}: holds {type(obj).__name__}, expected a TensorDictModule "
+                        "or a dict with one under 'policy'")
+    return obj
+
+
 def evaluate_setting(
     policy: TensorDictModule, cfg: DictConfig, humans: int, episodes: int,
     on_step: Callable[[int], None] | None = None,
@@ -164,4 +182,4 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
             w.writerow({k: ("" if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()})
 
 
-__all__ = ["TEST_SEED_BASE", "evaluate", "evaluate_setting", "git_revision", "test_seed"]
+__all__ = ["TEST_SEED_BASE", "evaluate", "evaluate_setting", "git_revision", "load_policy", "test_seed"]

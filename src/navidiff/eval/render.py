@@ -359,8 +359,10 @@ def bar_chart(results: Mapping[str, Mapping[str, Any]], path: str | Path, *, tit
     ax.legend(fontsize=8, loc="upper right", ncols=3)
     _bars(ax_s, x, score, 0.6, "#1f77b4", "social score", "%.1f")
     ax_s.set(ylim=(0, 105), ylabel="social score (0-100)", title="social score")
+    # Many groups: slant the labels so that the narrow social-score panel stays readable.
+    slant = dict(rotation=35, ha="right", fontsize=8) if len(policies) > 3 else {}
     for a in (ax, ax_s):
-        a.set_xticks(x, policies)
+        a.set_xticks(x, policies, **slant)
         a.grid(axis="y", alpha=0.3)
         a.set_axisbelow(True)
     if title:
