@@ -145,9 +145,11 @@ def orca_lines(
     # Legs of the cone, left or right by the side of w.
     leg = (dist_sq - comb_sq).clamp_min(0.0).sqrt()
     inv_d = 1.0 / dist_sq.clamp_min(tiny)
-    lft = ((rpx * wy - rpy * wx) > 0).to(positions.dtype)
-    ldx = _blend(lft, (rpx * leg - rpy * comb_r) * inv_d, -(rpx * leg + rpy * comb_r) * inv_d)
-    ldy = _blend(lft, (rpx * comb_r + rpy * leg) * inv_d, -(-rpx * comb_r + rpy * leg) * inv_d)
+    # Left leg when w lies left of the relative position, else right leg; the right leg's
+    # direction is the left formula with -leg (bit-identical to RVO2's separate expression).
+    sleg = leg * (2.0 * ((rpx * wy - rpy * wx) > 0).to(positions.dtype) - 1.0)
+    ldx = (rpx * sleg - rpy * comb_r) * inv_d
+    ldy = (rpx * comb_r + rpy * sleg) * inv_d
     proj = rvx * ldx + rvy * ldy
     nc_dx, nc_dy = _blend(circ, uwy, ldx), _blend(circ, -uwx, ldy)
     nc_ux, nc_uy = _blend(circ, s * uwx, proj * ldx - rvx), _blend(circ, s * uwy, proj * ldy - rvy)
