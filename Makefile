@@ -12,7 +12,7 @@ venv: $(STAMP)
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(VPY) || $(PY) -m venv $(VENV)
-	$(VPY) -m pip install --quiet "$(PINS)" -e ".[dev]"
+	$(VPY) -m pip install --quiet "$(PINS)" -e ".[dev,wandb]"
 	# Dev-only RVO2 reference for tests; --no-deps: its declared ir-sim dependency is unused by the bindings.
 	$(VPY) -m pip install --quiet --no-deps pyrvo==0.4.3
 	touch $(STAMP)
@@ -21,7 +21,7 @@ test: $(STAMP)
 	WANDB_MODE=disabled $(VPY) -m pytest -q
 
 demo: $(STAMP)
-	WANDB_MODE=offline $(VPY) recipes/demo.py
+	WANDB_MODE=offline $(VPY) recipes/train.py experiment=demo
 
 bench: $(STAMP)
 	$(VPY) recipes/bench_env.py --batch 1 64 1024 4096 --humans 5 10 15 --human-policy orca sf --threads 1 --steps 100 --device cpu

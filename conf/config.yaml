@@ -3,7 +3,13 @@ defaults:  # one option per group; override on the CLI with group=option
   - env: navistar  # simulator settings (conf/env/*.yaml), fills the `env` node = EnvConfig
   - reward: navistar  # reward terms (conf/reward/*.yaml), written into `env.reward`
   - policy: linear  # non-learned robot policy for recipes/evaluate.py (conf/policy/*.yaml)
+  - model/encoder: star  # observation encoder of actor and critic (conf/model/encoder/*.yaml)
+  - model/actor: gaussian  # policy head (conf/model/actor/*.yaml)
+  - model/critic: value  # critic head, own encoder (conf/model/critic/*.yaml)
+  - algo: ppo  # training algorithm and its hyperparameters (conf/algo/*.yaml, docs/training.md)
+  - logger: csv  # training metrics sink: csv | wandb | none (conf/logger/*.yaml)
   - _self_  # fields below override the groups above
+  - experiment: null  # experiment=NAME applies conf/experiment/NAME.yaml (# @package _global_) last
 
 seed: 0  # seed of the env generator (and of everything a recipe seeds); null draws a fresh one
 device: cpu  # torch device of the simulator tensors: cpu, cuda, cuda:1, ...
@@ -23,6 +29,17 @@ eval:  # the evaluation protocol (navidiff.eval.evaluate; design.md section 5)
   render_episodes: [0]  # test episodes drawn as trajectory figures per setting ([] for none)
   gif: false  # also write an animated GIF of the first rendered episode of each setting
 output_dir: outputs  # root folder of single runs; multiruns go under multirun/
+action_frame: robot  # learned holonomic policies command (vx, vy) with +x towards the goal, rotated to the world frame for the simulator | world
+experiment_name: default  # names the training run folder and the policy in reports; experiment files set it
+run_dir: ${output_dir}/${experiment_name}/seed${seed}  # training run folder: fixed by the command (no clock), so a rerun resumes
+train:  # the training loop (navidiff.train.on_policy.run_ppo, docs/training.md)
+  resume: true  # continue from <run_dir>/checkpoint.pt when it exists; false starts over in the same folder
+  max_iterations: null  # stop this invocation after N iterations (checkpoint kept, no final eval); rerun to continue
+  checkpoint_every: 10  # iterations between atomic checkpoints (also written at the end); 0 = only at the end
+  eval_every: 10  # iterations between validations on the validation seed stream; 0 disables
+  eval_episodes: 50  # validation episodes (one batched env, fixed seeds, env.num_humans humans)
+  final_eval: true  # evaluate policy.pt on the test protocol (eval.episodes x eval.humans) when training ends
+  progress: true  # tqdm bar with frames/s, training success rate, return and best validation success
 
 hydra:  # Hydra's own settings
   run:  # single run

@@ -198,8 +198,6 @@ def test_reward_branches_hand_computed(name: str) -> None:
 @pytest.mark.parametrize("name", ["navistar", "crowdnav"])
 def test_reward_presets_match_hydra_yaml(name: str) -> None:
     path = REPO / "conf" / "reward" / f"{name}.yaml"
-    if not path.exists():
-        pytest.skip(f"{path} not written yet")
     assert RewardConfig(**OmegaConf.to_container(OmegaConf.load(path))) == reward_preset(name)
     with pytest.raises(ValueError, match="env.reward.name"):
         reward_preset("bogus")

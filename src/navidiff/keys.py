@@ -33,3 +33,11 @@ EVENT_SUCCESS = 1
 EVENT_COLLISION = 2
 EVENT_TIMEOUT = 3
 EVENT_NAMES = ("running", "success", "collision", "timeout")
+
+# --- models (navidiff.models) --------------------------------------------------------------------
+AGENT_FEAT = "agent_feat"  # (B, N+1, d) encoder features per agent, robot first (row 0); padded agents 0
+ROBOT_FEAT = "robot_feat"  # (B, d) encoder feature of the robot, input of the actor head
+LOC = "loc"  # (B, 2) pre-tanh location of the Gaussian policy head
+SCALE = "scale"  # (B, 2) pre-tanh standard deviation of the Gaussian policy head
+ACTION_LOG_PROB = "action_log_prob"  # (B,) log-prob of ACTION under the policy (tensordict 0.15 default name)
+STATE_VALUE = "state_value"  # (B, 1) critic output V(s)

@@ -1,0 +1,22 @@
+# PPO with NaviSTAR's values (SAN-NaviSTAR onpolicy/ppo.py + crowd_nav/configs/config.py; design.md section 6).
+# Built by make_ppo_loss(cfg.algo, actor, critic) -> (ClipPPOLoss, GAE); run by navidiff.train.on_policy.run_ppo.
+# TorchRL's own defaults differ (entropy_coeff 0.01, smooth_l1 critic): every value is set here.
+_target_: navidiff.objectives.ppo.make_ppo_loss  # builder, called as builder(cfg.algo, actor, critic)
+name: ppo  # algorithm name checked by the builder
+num_envs: 64  # B, envs stepped together in one batched CrowdNavEnv (NaviSTAR: 50 processes)
+rollout_steps: 50  # steps per env per iteration (NaviSTAR num_steps); frames_per_batch = num_envs * rollout_steps
+total_frames: 2000000  # env frames (steps summed over envs) to train; rounded up to whole iterations (NaviSTAR: 20e6)
+epochs: 5  # passes over each batch (NaviSTAR ppo_epoch)
+minibatches: 2  # minibatches per epoch, size frames_per_batch / minibatches (NaviSTAR num_mini_batch)
+clip_epsilon: 0.2  # ratio clip 1 +- eps (NaviSTAR clip_param)
+gamma: 0.99  # discount per control step (NaviSTAR gamma)
+lmbda: 0.95  # GAE lambda (NaviSTAR gae_lambda)
+critic_coeff: 0.25  # NaviSTAR value_loss_coef 0.5 x its 0.5 * MSE; torchrl's l2 is the plain MSE, so 0.25 here
+entropy_coeff: 0.0  # NaviSTAR's entropy_coef 0 (torchrl's default is 0.01); 0 switches the entropy bonus off
+loss_critic_type: l2  # squared error as NaviSTAR (torchrl default smooth_l1): l2 | l1 | smooth_l1
+normalize_advantage: true  # (A - mean) / (std + 1e-5) over the whole batch after GAE, as NaviSTAR
+clip_value: 0.2  # clipped value loss max((V-R)^2, (V_clip-R)^2), V_clip within V_old +- 0.2 (NaviSTAR); null = unclipped
+lr: 4.0e-5  # Adam learning rate (NaviSTAR and the paper: 4e-5)
+adam_eps: 1.0e-5  # Adam epsilon (NaviSTAR)
+max_grad_norm: 0.5  # gradient-norm clip over actor + critic parameters together (NaviSTAR max_grad_norm)
+anneal_lr: false  # true: lr decays linearly to 0 over total_frames (NaviSTAR keeps it constant)

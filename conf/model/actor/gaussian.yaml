@@ -1,0 +1,10 @@
+# Gaussian policy: MLP on robot_feat -> loc, scale; TanhNormal squashed into the env's action box.
+# make_actor(cfg.model, env) builds encoder + head; the box and the observation keys come from the env.
+_target_: navidiff.models.factory.make_gaussian_actor  # builder returning the ProbabilisticActor
+hidden: [256, 256]  # hidden widths of the head MLP
+activation: tanh  # hidden activation of the head MLP: tanh, relu, elu, silu
+state_dependent_scale: true  # scale from the MLP; false: a learned state-independent (2,) parameter
+init_scale: 1.0  # pre-tanh std at initialisation (NaviSTAR's Gaussian starts at std 1)
+min_scale: 0.01  # floor of the pre-tanh std: scale = min_scale + softplus(raw + bias)
+loc_bound: 3.0  # |pre-tanh loc| <= loc_bound (tanh(3) = 0.995): keeps draws away from tanh saturation
+default_interaction_type: deterministic  # outside set_exploration_type: deterministic (= mode, squashed median) or random

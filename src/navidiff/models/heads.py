@@ -1,0 +1,108 @@
+"""Policy and value heads on the encoder's ``robot_feat``: TanhNormal Gaussian parameters, state value."""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+from torchrl.modules import TanhNormal
+
+ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "silu": nn.SiLU}
+_GAIN = {"tanh": 5.0 / 3.0, "relu": math.sqrt(2.0), "elu": math.sqrt(2.0), "silu": math.sqrt(2.0)}
+
+
+class BoxTanhNormal(TanhNormal):
+    """`TanhNormal` squashed into a box, whose ``mode`` / ``median`` are ``deterministic_sample``.
+
+    tanh and the affine map to ``[low, high]`` are monotone, so ``low + (high - low) (tanh(loc) + 1) / 2``
+    is the exact per-dimension median; torchrl's `TanhNormal.mode` raises instead. With this class
+    ``InteractionType.MODE``, ``MEDIAN`` and ``DETERMINISTIC`` all give that action.
+    """
+
+    @property
+    def mode(self) -> Tensor:
+        return self.deterministic_sample
+
+    @property
+    def median(self) -> Tensor:
+        return self.deterministic_sample
+
+
+def make_mlp(in_dim: int, hidden: Sequence[int], out_dim: int, activation: str, out_gain: float) -> nn.Sequential:
+    """MLP with orthogonal init (hidden gain of the activation, ``out_gain`` on the last layer, zero biases)."""
+    if activation not in ACTIVATIONS:
+        raise ValueError(f"activation={activation!r}: unknown; allowed: {sorted(ACTIVATIONS)}")
+    layers: list[nn.Module] = []
+    dims = [in_dim, *[int(h) for h in hidden]]
+    for i, o in zip(dims[:-1], dims[1:]):
+        layers += [nn.Linear(i, o), ACTIVATIONS[activation]()]
+    layers.append(nn.Linear(dims[-1], out_dim))
+    for layer in layers:
+        if isinstance(layer, nn.Linear):
+            gain = out_gain if layer is layers[-1] else _GAIN[activation]
+            nn.init.orthogonal_(layer.weight, gain=gain)
+            nn.init.zeros_(layer.bias)
+    return nn.Sequential(*layers)
+
+
+def inv_softplus(y: float) -> float:
+    """x with softplus(x) = y (y > 0)."""
+    return y + math.log(-math.expm1(-y))
+
+
+class GaussianHead(nn.Module):
+    """``robot_feat`` (*b, d) -> ``loc`` (*b, A), ``scale`` (*b, A), pre-tanh parameters of `BoxTanhNormal`.
+
+    ``loc = loc_bound * tanh(mlp_loc / loc_bound)``: bounding the pre-tanh location keeps actions
+    away from tanh saturation, where the log-prob recomputed from a stored action (PPO) drifts from
+    the one of the draw. ``scale = min_scale + softplus(raw + b)`` with b set so that raw = 0 gives
+    ``init_scale``; raw is an MLP output (``state_dependent_scale``) or a learned (A,) parameter.
+    """
+
+    def __init__(
+        self,
+        feat_dim: int,
+        action_dim: int = 2,
+        hidden: Sequence[int] = (256, 256),
+        activation: str = "tanh",
+        state_dependent_scale: bool = True,
+        init_scale: float = 1.0,
+        min_scale: float = 0.01,
+        loc_bound: float = 3.0,
+    ) -> None:
+        super().__init__()
+        if not 0 < min_scale < init_scale:
+            raise ValueError(f"actor: min_scale={min_scale}, init_scale={init_scale}: need 0 < min_scale < init_scale")
+        if not loc_bound > 0:
+            raise ValueError(f"actor.loc_bound={loc_bound}: must be > 0")
+        self.action_dim, self.state_dependent_scale = action_dim, bool(state_dependent_scale)
+        self.min_scale, self.loc_bound = float(min_scale), float(loc_bound)
+        self.scale_bias = inv_softplus(init_scale - min_scale)
+        out = 2 * action_dim if self.state_dependent_scale else action_dim
+        self.mlp = make_mlp(feat_dim, hidden, out, activation, out_gain=0.01)
+        self.raw_scale = None if self.state_dependent_scale else nn.Parameter(torch.zeros(action_dim))
+
+    def forward(self, robot_feat: Tensor) -> tuple[Tensor, Tensor]:
+        """robot_feat (*b, d) -> loc (*b, A), scale (*b, A)."""
+        out = self.mlp(robot_feat)
+        raw_loc = out[..., : self.action_dim]
+        raw_scale = out[..., self.action_dim :] if self.raw_scale is None else self.raw_scale.expand_as(raw_loc)
+        loc = self.loc_bound * torch.tanh(raw_loc / self.loc_bound)
+        return loc, self.min_scale + F.softplus(raw_scale + self.scale_bias)
+
+
+class ValueNet(nn.Module):
+    """Own encoder + MLP: observation -> ``state_value`` (*b, 1) (the critic of `make_critic`)."""
+
+    def __init__(
+        self, encoder: nn.Module, feat_dim: int, hidden: Sequence[int] = (256, 256), activation: str = "tanh"
+    ) -> None:
+        super().__init__()
+        self.encoder = encoder
+        self.mlp = make_mlp(feat_dim, hidden, 1, activation, out_gain=1.0)
+
+    def forward(self, robot: Tensor, agents: Tensor, mask: Tensor, is_static: Tensor) -> Tensor:
+        """Encoder inputs (see `navidiff.models.encoder`) -> value (*b, 1)."""
+        return self.mlp(self.encoder(robot, agents, mask, is_static)[1])

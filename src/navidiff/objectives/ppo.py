@@ -1,0 +1,133 @@
+"""PPO objective with NaviSTAR's values: `ClipPPOLoss` + `GAE` from the ``algo`` config node.
+
+NaviSTAR (``SAN-NaviSTAR/onpolicy/ppo.py``, ``crowd_nav/configs/config.py``) optimises::
+
+    total = -min(r A, clip(r, 1 - 0.2, 1 + 0.2) A)                      (policy, A normalised per batch)
+            + value_loss_coef * 0.5 * max((V - R)^2, (V_clip - R)^2)      (clipped value loss, coef 0.5)
+            - entropy_coef * H                                            (entropy_coef = 0)
+
+with ``V_clip = V_old + clamp(V - V_old, -0.2, 0.2)``. TorchRL's ``loss_critic_type="l2"`` is the
+plain squared error (no 0.5), so NaviSTAR's value term is ``critic_coeff = 0.5 * 0.5 = 0.25`` here.
+TorchRL's own defaults differ (``entropy_coeff=0.01``, smooth-L1 critic): every value is passed
+explicitly from ``conf/algo/ppo.yaml``. With ``entropy_coeff == 0`` the entropy bonus is switched
+off (``entropy_bonus=False``): TanhNormal has no closed-form entropy, and a Monte-Carlo estimate
+multiplied by 0 would only cost a sample per step.
+
+Advantages are normalised over the whole batch after GAE (NaviSTAR's ``(A - mean) / (std + 1e-5)``),
+by :func:`normalize_advantage`, so ClipPPOLoss's per-minibatch normalisation stays off.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import torch
+from omegaconf import DictConfig
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+from navidiff import keys
+
+__all__ = ["ADV_EPS", "CRITIC_LOSS_TYPES", "check_algo", "frames_per_batch", "make_ppo_loss", "normalize_advantage"]
+
+CRITIC_LOSS_TYPES = ("l2", "l1", "smooth_l1")
+ADV_EPS = 1e-5  # NaviSTAR's epsilon of the advantage normalisation
+
+
+def _fail(field: str, value: Any, allowed: str) -> None:
+    raise ValueError(f"algo.{field}={value!r}: {allowed}")
+
+
+def check_algo(algo_cfg: DictConfig | Mapping[str, Any]) -> None:
+    """Start-up validation of the ``algo`` node; a bad value raises naming field, value and range."""
+    a = algo_cfg
+    if a.get("name", "ppo") != "ppo":
+        _fail("name", a.get("name"), "make_ppo_loss builds 'ppo' only")
+    for field in ("num_envs", "rollout_steps", "epochs", "minibatches", "total_frames"):
+        v = a[field]
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            _fail(field, v, "must be an integer >= 1")
+    if a["minibatches"] > a["num_envs"] * a["rollout_steps"]:
+        _fail("minibatches", a["minibatches"], "must not exceed frames_per_batch = num_envs * rollout_steps")
+    if not 0.0 < float(a["clip_epsilon"]) < 1.0:
+        _fail("clip_epsilon", a["clip_epsilon"], "must be in (0, 1)")
+    for field in ("gamma", "lmbda"):
+        if not 0.0 <= float(a[field]) <= 1.0:
+            _fail(field, a[field], "must be in [0, 1]")
+    for field in ("critic_coeff", "entropy_coeff"):
+        if float(a[field]) < 0.0:
+            _fail(field, a[field], "must be >= 0")
+    if a["loss_critic_type"] not in CRITIC_LOSS_TYPES:
+        _fail("loss_critic_type", a["loss_critic_type"], f"allowed: {', '.join(CRITIC_LOSS_TYPES)}")
+    if a["clip_value"] is not None and float(a["clip_value"]) <= 0.0:
+        _fail("clip_value", a["clip_value"], "must be > 0, or null for the unclipped value loss")
+    for field in ("lr", "adam_eps", "max_grad_norm"):
+        if not float(a[field]) > 0.0:
+            _fail(field, a[field], "must be > 0")
+
+
+def frames_per_batch(algo_cfg: DictConfig | Mapping[str, Any]) -> int:
+    """Frames collected per iteration: ``num_envs * rollout_steps`` (NaviSTAR: 50 processes x 50 steps)."""
+    return int(algo_cfg["num_envs"]) * int(algo_cfg["rollout_steps"])
+
+
+def make_ppo_loss(
+    algo_cfg: DictConfig | Mapping[str, Any], actor: TensorDictModule, critic: TensorDictModule
+) -> tuple[ClipPPOLoss, GAE]:
+    """Builds the clipped PPO loss and its GAE estimator (the builder ``conf/algo/ppo.yaml`` targets).
+
+    Keys: the action is ``keys.ACTION``, reward / done / terminated are ``keys.REWARD`` /
+    ``keys.DONE`` / ``keys.TERMINATED`` (under ``"next"``), the behaviour log-prob is the actor's
+    ``log_prob_keys[0]`` and the value is the critic's ``out_keys[0]``. GAE writes the value,
+    ``advantage`` and ``value_target`` into the batch; the loss reads them back (the stored value is
+    the ``V_old`` of the clipped value loss).
+
+    Args:
+        algo_cfg: the ``algo`` node (``clip_epsilon``, ``gamma``, ``lmbda``, ``critic_coeff``,
+            ``entropy_coeff``, ``loss_critic_type``, ``clip_value``, ...; see conf/algo/ppo.yaml).
+        actor: ProbabilisticActor writing ``keys.ACTION`` and its log-prob.
+        critic: ValueOperator writing the state value.
+
+    Returns:
+        ``(loss, gae)``: ``loss(td)`` returns ``loss_objective``, ``loss_critic`` (and
+        ``loss_entropy`` only if ``entropy_coeff > 0``) plus the diagnostics ``kl_approx``,
+        ``clip_fraction``, ``value_clip_fraction``, ``explained_variance``, ``ESS``,
+        ``mean_ratio``, ``max_ratio``.
+    """
+    check_algo(algo_cfg)
+    entropy_coeff = float(algo_cfg["entropy_coeff"])
+    clip_value = algo_cfg["clip_value"]
+    loss = ClipPPOLoss(
+        actor_network=actor,
+        critic_network=critic,
+        clip_epsilon=float(algo_cfg["clip_epsilon"]),
+        entropy_bonus=entropy_coeff > 0.0,
+        entropy_coeff=entropy_coeff,
+        critic_coeff=float(algo_cfg["critic_coeff"]),
+        loss_critic_type=str(algo_cfg["loss_critic_type"]),
+        normalize_advantage=False,  # done over the whole batch by normalize_advantage (NaviSTAR)
+        clip_value=None if clip_value is None else float(clip_value),
+    )
+    value_key = critic.out_keys[0]
+    loss.set_keys(
+        action=keys.ACTION,
+        sample_log_prob=actor.log_prob_keys[0],
+        value=value_key,
+        reward=keys.REWARD,
+        done=keys.DONE,
+        terminated=keys.TERMINATED,
+    )
+    # deactivate_vmap: two plain critic calls (root, next) instead of vmap, which has no batching
+    # rule for CPU scaled-dot-product attention and falls back to a slow per-sample loop
+    gae = GAE(gamma=float(algo_cfg["gamma"]), lmbda=float(algo_cfg["lmbda"]), value_network=critic,
+              deactivate_vmap=True)
+    gae.set_keys(value=value_key, reward=keys.REWARD, done=keys.DONE, terminated=keys.TERMINATED)
+    return loss, gae
+
+
+@torch.no_grad()
+def normalize_advantage(batch: TensorDictBase, key: str = "advantage") -> None:
+    """NaviSTAR's per-batch normalisation ``(A - mean(A)) / (std(A) + 1e-5)``, in place."""
+    adv = batch.get(key)
+    batch.set(key, (adv - adv.mean()) / (adv.std() + ADV_EPS))

@@ -1,0 +1,220 @@
+"""Training: config groups, deploy-time observation window, CSV / checkpoint I/O, recipe smoke + resume."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict.nn import TensorDictModule
+
+from navidiff import keys
+from navidiff.envs.factory import make_env
+from navidiff.envs.transforms import hist_key
+from navidiff.eval.evaluate import TEST_SEED_BASE, load_policy
+from navidiff.eval.rollout import rollout_events
+from navidiff.objectives.ppo import frames_per_batch
+from navidiff.train.checkpoint import ObservationHistory, atomic_save, load_checkpoint, make_deploy_policy
+from navidiff.train.logging import CSVWriter, make_logger
+from navidiff.train.on_policy import (
+    VALIDATION_SEED_BASE, make_collector, make_loss, make_models, make_optimizer, make_train_env, update,
+    validation_seed,
+)
+
+from conftest import REPO_ROOT
+
+CONF = REPO_ROOT / "conf"
+GROUPS = {g: sorted(p.stem for p in (CONF / g).glob("*.yaml")) for g in ("algo", "logger", "experiment")}
+SMALL = ["env=tiny", "env.num_humans=3", "algo.num_envs=4", "algo.rollout_steps=5", "threads=1"]
+FRAME_KEYS = (keys.ROBOT_RC, keys.AGENTS_RC, keys.AGENT_MASK, keys.AGENT_IS_STATIC)
+
+
+def _compose(overrides: list[str]):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose(config_name="config", overrides=overrides)
+
+
+def test_groups_are_complete() -> None:
+    assert GROUPS == {"algo": ["ppo"], "logger": ["csv", "none", "wandb"], "experiment": ["demo", "navistar"]}
+
+
+def test_seed_streams_are_disjoint() -> None:
+    assert 0 < VALIDATION_SEED_BASE and validation_seed(15) < TEST_SEED_BASE
+
+
+@pytest.mark.parametrize("option", [(g, o) for g, opts in GROUPS.items() for o in opts], ids=lambda x: "=".join(x))
+def test_every_option_composes_and_instantiates(option, tmp_path, monkeypatch) -> None:
+    """Each option on env=tiny: env, actor, critic, loss, optimizer, one PPO update, the logger."""
+    monkeypatch.setenv("WANDB_MODE", "disabled")
+    group, name = option
+    cfg = _compose([f"{group}={name}", *SMALL, f"run_dir={tmp_path}"])
+    if group == "experiment":
+        assert cfg.experiment_name == name and cfg.model.encoder._target_.endswith("make_star_encoder")
+    torch.manual_seed(0)
+    env = make_train_env(cfg)
+    actor, critic = make_models(cfg, env)
+    loss, gae = make_loss(cfg, actor, critic)
+    optim = make_optimizer(cfg.algo, loss)
+    collector = make_collector(env, actor, cfg.algo, frames_per_batch(cfg.algo))
+    batch = next(iter(collector))
+    collector.shutdown()
+    stats = update(batch, loss, gae, optim, cfg.algo, torch.Generator().manual_seed(0))
+    assert batch.numel() == 20 and all(torch.isfinite(torch.tensor(v)) for v in stats.values())
+    logger = make_logger(cfg.logger, tmp_path, cfg)
+    logger.log({"iteration": 1, **stats}, step=1)
+    logger.close()
+    assert (tmp_path / "train.csv").exists() == bool(cfg.logger.csv)
+
+
+def test_observation_history_matches_env_transforms() -> None:
+    """The deploy-time window equals the training env's transforms, step by step and after resets."""
+    cfg = _compose(["env=tiny"])
+    t_env = make_env(cfg, batch_size=5, seed=7)
+    b_env = make_env(cfg, batch_size=5, seed=7, transforms=False)
+    obs = ObservationHistory(int(cfg.history))
+    td_t, td_b = t_env.reset(), b_env.reset()
+    gen = torch.Generator().manual_seed(0)
+    for step in range(25):  # tiny episodes last 20 steps: auto-resets happen in between
+        out = obs(*(td_b[k] for k in (keys.ROBOT_STATE, keys.AGENTS, keys.AGENT_MASK, keys.AGENT_IS_STATIC,
+                                       keys.STEP_COUNT)))
+        if step == 3:  # a second call on the same observation changes nothing
+            out = obs(*(td_b[k] for k in (keys.ROBOT_STATE, keys.AGENTS, keys.AGENT_MASK, keys.AGENT_IS_STATIC,
+                                           keys.STEP_COUNT)))
+        torch.testing.assert_close(out[0], td_t[keys.ROBOT_RC])
+        for k, got in zip(FRAME_KEYS, out[2:]):
+            torch.testing.assert_close(got, td_t[hist_key(k)], msg=f"step {step}, {k}")
+        action = torch.rand(5, 2, generator=gen) * 2 - 1
+        td_t["action"], td_b["action"] = action, action.clone()
+        _, td_t = t_env.step_and_maybe_reset(td_t)
+        _, td_b = b_env.step_and_maybe_reset(td_b)
+    with pytest.raises(RuntimeError, match="skipped a step"):
+        obs(*(td_b[k] for k in (keys.ROBOT_STATE, keys.AGENTS, keys.AGENT_MASK, keys.AGENT_IS_STATIC)),
+            td_b[keys.STEP_COUNT] + 5)
+    other = make_env(_compose(["env=tiny", "env.num_humans=1"]), batch_size=5, seed=1, transforms=False).reset()
+    out = obs(*(other[k] for k in (keys.ROBOT_STATE, keys.AGENTS, keys.AGENT_MASK, keys.AGENT_IS_STATIC,
+                                    keys.STEP_COUNT)))  # a new setting (fewer agents) starts a fresh window
+    assert out[3].shape == (5, int(cfg.history), 2, 7)
+
+
+def test_csv_writer_truncates_resumed_rows_and_widens_header(tmp_path) -> None:
+    w = CSVWriter(tmp_path / "train.csv")
+    for i in (1, 2, 3):
+        w.write({"iteration": i, "loss": 0.5 * i})
+    w.write({"iteration": 4, "loss": 2.0, "val_success_rate": 0.25})  # new column: header widened
+    with (tmp_path / "train.csv").open("a") as f:
+        f.write("5,2.")  # a killed run's half-written line
+    w = CSVWriter(tmp_path / "train.csv")
+    assert [r["iteration"] for r in w.rows()] == ["1", "2", "3", "4"]
+    assert w.rows()[0]["val_success_rate"] == "" and w.rows()[3]["val_success_rate"] == "0.25"
+    assert w.truncate(2) == 2
+    w.write({"iteration": 3, "loss": 9.0})
+    assert [(r["iteration"], r["loss"]) for r in CSVWriter(tmp_path / "train.csv").rows()] == [
+        ("1", "0.5"), ("2", "1"), ("3", "9")]
+
+
+def test_atomic_save_never_leaves_a_torn_file(tmp_path) -> None:
+    path = tmp_path / "checkpoint.pt"
+    atomic_save({"a": torch.ones(3)}, path)
+
+    class Unpicklable:
+        def __reduce__(self):
+            raise RuntimeError("boom")
+
+    with pytest.raises(RuntimeError, match="boom"):
+        atomic_save({"a": Unpicklable()}, path)
+    assert torch.equal(torch.load(path)["a"], torch.ones(3))  # the old checkpoint survives
+    with pytest.raises(ValueError, match="not a navidiff training checkpoint"):
+        load_checkpoint(path)
+    with pytest.raises(FileNotFoundError, match="nothing.pt"):
+        load_checkpoint(tmp_path / "nothing.pt")
+
+
+def _train(run_dir: Path, *extra: str) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "recipes/train.py", "env=tiny", "model/encoder=mlp", "algo.num_envs=4",
+           "algo.rollout_steps=10", "algo.total_frames=160", "train.checkpoint_every=1", "train.eval_every=2",
+           "train.eval_episodes=4", "train.max_iterations=2", "train.progress=false", "eval.episodes=8",
+           "eval.humans=[2,3]", "eval.bootstrap=10", "threads=1", f"run_dir={run_dir}", *extra]
+    out = subprocess.run(cmd, cwd=REPO_ROOT, capture_output=True, text=True, timeout=300,
+                         env={"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"})
+    assert out.returncode == 0, out.stderr[-3000:]
+    return out
+
+
+def _csv(run_dir: Path) -> list[dict[str, str]]:
+    return CSVWriter(run_dir / "train.csv").rows()
+
+
+def test_train_recipe_smoke_kill_and_resume(tmp_path) -> None:
+    """The same command three times: stops at 2 of 4 iterations, resumes to the end, then has nothing to do."""
+    run = tmp_path / "run"
+    out = _train(run)
+    ckpt = load_checkpoint(run / "checkpoint.pt")
+    assert (ckpt["iteration"], ckpt["frames"]) == (2, 80) and "rerun the same command" in out.stdout
+    assert [r["iteration"] for r in _csv(run)] == ["1", "2"] and not (run / "metrics.json").exists()
+    # what a kill leaves behind: a half-written CSV row and a torn temporary checkpoint
+    with (run / "train.csv").open("a") as f:
+        f.write("3,120,0.")
+    (run / "checkpoint.pt.tmp").write_bytes(b"torn")
+
+    out = _train(run)
+    rows = _csv(run)
+    assert [(r["iteration"], r["frames"]) for r in rows] == [("1", "40"), ("2", "80"), ("3", "120"), ("4", "160")]
+    ckpt = load_checkpoint(run / "checkpoint.pt")
+    assert (ckpt["iteration"], ckpt["frames"]) == (4, 160)
+    assert float(rows[1]["val_success_rate"]) >= 0 and rows[2]["val_success_rate"] == ""
+    assert sum(float(r["episodes"]) for r in rows) > 0 and any(r["success_rate"] != "" for r in rows)
+    for col in ("fps", "episodes", "loss_objective", "loss_critic", "kl_approx", "clip_fraction", "grad_norm"):
+        assert all(r[col] != "" for r in rows), col
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["episodes_per_setting"] == 8 and metrics["humans"] == [2, 3]
+    for h in ("2", "3"):
+        rates = [metrics["settings"][h][f"{k}_rate"] for k in ("success", "collision", "timeout")]
+        assert sum(rates) == pytest.approx(1.0)
+    assert str(run / "metrics.json") in out.stdout and (run / "table.md").exists()
+    assert (run / "config.yaml").exists() and (run / ".hydra").is_dir()
+
+    policy = load_policy(run / "policy.pt")  # the evaluation harness's loader, on a bare env
+    env = make_env(_compose(["env=tiny"]), batch_size=3, seed=1, transforms=False)
+    td = policy(env.reset())
+    assert td[keys.ACTION].shape == (3, 2) and env.action_spec.is_in(td[keys.ACTION])
+
+    out = _train(run)  # finished: nothing is trained or logged again
+    assert "nothing to do" in out.stdout and len(_csv(run)) == 4
+
+
+def _constant(action: list[float]) -> TensorDictModule:
+    """A stand-in 'actor' commanding the same robot-centric velocity everywhere."""
+    a = torch.tensor(action)
+    return TensorDictModule(lambda r: a.expand(r.shape[0], 2).clone(), in_keys=[keys.ROBOT_RC], out_keys=[keys.ACTION])
+
+
+def test_robot_frame_actions_are_rotated_to_the_world() -> None:
+    """(v_pref, 0) in the robot frame is 'straight to the goal' from any start angle, in training and deployed."""
+    cfg = _compose(["env=tiny", "env.num_humans=0", "env.num_static=0", "algo.num_envs=6", "seed=5"])
+    env = make_train_env(cfg)
+    td = env.rollout(20, _constant([1.0, 0.0]), break_when_any_done=False, auto_reset=True)
+    assert torch.equal(td[keys.ACTION], torch.tensor([1.0, 0.0]).expand(6, 20, 2))  # collected: the policy's own
+    first = td["next", keys.DONE].squeeze(-1).float().argmax(-1)
+    assert (td["next", keys.EVENT][torch.arange(6), first] == keys.EVENT_SUCCESS).all()  # 4 m in < 5 s
+    policy = make_deploy_policy(_constant([1.0, 0.0]), int(cfg.history))
+    bare = make_env(cfg, batch_size=6, seed=5, transforms=False)
+    record = rollout_events(bare, policy)
+    assert (record["event"] == keys.EVENT_SUCCESS).all()
+    wrong = make_deploy_policy(_constant([1.0, 0.0]), int(cfg.history), action_frame="world")
+    assert not (rollout_events(bare, wrong)["event"] == keys.EVENT_SUCCESS).all()  # world +x misses most goals
+
+
+def test_bench_train_prints_one_json_line_per_configuration() -> None:
+    cmd = [sys.executable, "recipes/bench_train.py", "--num-envs", "2", "4", "--iterations", "1", "--warmup", "0",
+           "--override", "env=tiny", "env.num_humans=3", "model/encoder=mlp", "algo.rollout_steps=5"]
+    out = subprocess.run(cmd, cwd=REPO_ROOT, capture_output=True, text=True, timeout=300,
+                         env={"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"})
+    assert out.returncode == 0, out.stderr[-3000:]
+    lines = [json.loads(line) for line in out.stdout.strip().splitlines()]
+    assert [(r["num_envs"], r["frames_per_batch"]) for r in lines] == [(2, 10), (4, 20)], lines
+    for r in lines:
+        assert r["experiment"] == "navistar" and r["humans"] == 3 and r["encoder"] == "make_mlp_encoder"
+        assert r["train_frames_per_s"] > 0 and r["collect_frames_per_s"] > 0 and r["peak_rss_mb"] > 0
