@@ -87,6 +87,10 @@ def test_table_merges_runs_and_marks_missing_settings(orca_run):
     assert f"{sr:.1f} [" in rows[0]
     with pytest.raises(FileNotFoundError, match="metrics.json"):
         load_results([out / "nowhere"])
+    # Runs of one policy (a multirun over env.num_humans) become one row.
+    split = [dict(result, settings={h: s}) for h, s in result["settings"].items()]
+    rows = [line for line in table_markdown(split).splitlines() if line.startswith("| orca")]
+    assert len(rows) == 1 and "–" not in rows[0]
 
 
 def test_evaluate_and_table_recipes(tmp_path):

@@ -16,16 +16,27 @@ def _cell(summary: dict[str, Any] | None, name: str, scale: float) -> str:
     return f"{value:.1f}"
 
 
+def merge_by_policy(results: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One result per policy, first-seen order: runs of the same policy (e.g. a multirun over
+    ``env.num_humans``) have their settings merged; a later run overrides a repeated setting."""
+    merged: dict[str, dict[str, Any]] = {}
+    for r in results:
+        m = merged.setdefault(r["policy"], {**r, "settings": {}})
+        m["settings"].update(r["settings"])
+    return list(merged.values())
+
+
 def table_markdown(results: Iterable[dict[str, Any]]) -> str:
     """Table I: one row per method, success rate (%) and social score at each human count.
 
     Args:
-        results: ``metrics.json`` contents as written by :func:`navidiff.eval.evaluate.evaluate`.
+        results: ``metrics.json`` contents as written by :func:`navidiff.eval.evaluate.evaluate`;
+            runs of one policy are merged (:func:`merge_by_policy`).
 
     Returns:
         A Markdown table; each cell is ``value [95 % interval]``, ``–`` where a setting is missing.
     """
-    results = list(results)
+    results = merge_by_policy(results)
     humans = sorted({int(h) for r in results for h in r["settings"]})
     versions = sorted({r.get("social_score_version", "?") for r in results})
     head = ["Method"] + [f"SR {h}" for h in humans] + [f"SS {h}" for h in humans]
