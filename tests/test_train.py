@@ -17,7 +17,8 @@ from navidiff.envs.transforms import hist_key
 from navidiff.eval.evaluate import TEST_SEED_BASE, load_policy
 from navidiff.eval.rollout import rollout_events
 from navidiff.objectives.ppo import frames_per_batch
-from navidiff.train.checkpoint import ObservationHistory, atomic_save, load_checkpoint, make_deploy_policy
+from navidiff.deploy import ObservationHistory, make_deploy_policy
+from navidiff.train.checkpoint import atomic_save, load_checkpoint
 from navidiff.train.logging import CSVWriter, make_logger
 from navidiff.train.on_policy import (
     VALIDATION_SEED_BASE, make_collector, make_loss, make_models, make_optimizer, make_train_env, update,

@@ -1,18 +1,16 @@
 """Training loops (explicit, torchrl sota-implementations style), checkpoints and run loggers."""
 from __future__ import annotations
 
-from navidiff.train.checkpoint import DeployPolicy, atomic_save, load_checkpoint, make_deploy_policy
+from navidiff.train.checkpoint import atomic_save, load_checkpoint
 from navidiff.train.logging import CSVWriter, RunLogger, make_logger
 from navidiff.train.on_policy import VALIDATION_SEED_BASE, run_ppo, validate, validation_seed
 
 __all__ = [
     "CSVWriter",
-    "DeployPolicy",
     "RunLogger",
     "VALIDATION_SEED_BASE",
     "atomic_save",
     "load_checkpoint",
-    "make_deploy_policy",
     "make_logger",
     "run_ppo",
     "validate",

@@ -1,4 +1,4 @@
-"""Checkpoints written atomically, and the deployable policy saved as ``policy.pt``.
+"""Training checkpoints, written atomically.
 
 A checkpoint (``<run_dir>/checkpoint.pt``) is one ``torch.save`` dict (:data:`CHECKPOINT_KEYS`):
 actor / critic / optimizer state dicts, ``iteration`` and ``frames`` done, the torch RNG state,
@@ -7,16 +7,8 @@ validation success, the wall-clock seconds so far and the composed config. It is
 ``checkpoint.pt.tmp`` and moved over the old one with ``os.replace``, so a run killed at any
 moment leaves either the previous or the new checkpoint, never a torn file.
 
-Frames. The actor reads the robot-centric observation (+x towards the goal) and, for a holonomic
-robot, commands its velocity in that same frame: `RobotCentricAction` (a training-env transform)
-rotates it to the world frame before the simulator. (The robot starts at a uniform angle on the
-circle, and the robot-centric observation does not carry that angle, so a world-frame command
-could not be inferred from it.) The evaluation harness steps a bare `CrowdNavEnv` (world frame);
-`DeployPolicy` closes the gap: `ObservationHistory` computes the same robot-centric frame and the
-same window as `RobotCentricTransform` + `HistoryTransform`, keeping the window inside the module,
-the actor runs in deterministic mode and `ActionToWorld` rotates its command.
-``policy.pt`` holds ``{"policy": DeployPolicy}``, which ``navidiff.eval.evaluate.load_policy``
-(and ``recipes/evaluate.py checkpoint=...``) loads.
+The deployable ``policy.pt`` is `navidiff.deploy.DeployPolicy`; the action frame lives in
+`navidiff.envs.action_frame`.
 """
 from __future__ import annotations
 
@@ -25,68 +17,14 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import torch
-from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictSequential
-from torch import Tensor, nn
-from torchrl.envs.transforms import Transform
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from navidiff.envs.transforms import hist_key, robot_centric
-from navidiff.keys import ACTION, AGENT_IS_STATIC, AGENT_MASK, AGENTS, AGENTS_RC, ROBOT_RC, ROBOT_STATE, STEP_COUNT
-
-__all__ = [
-    "ACTION_FRAMES",
-    "CHECKPOINT_KEYS",
-    "ActionToWorld",
-    "DeployPolicy",
-    "ObservationHistory",
-    "RobotCentricAction",
-    "atomic_save",
-    "load_checkpoint",
-    "make_deploy_policy",
-    "robot_to_world",
-]
+__all__ = ["CHECKPOINT_KEYS", "CHECKPOINT_VERSION", "atomic_save", "load_checkpoint"]
 
 CHECKPOINT_KEYS = (
     "actor", "critic", "optimizer", "iteration", "frames", "torch_rng", "env_rng", "sampler_rng",
     "logger", "best_success", "seconds", "wall_seconds", "config", "version",
 )
 CHECKPOINT_VERSION = 1
-_FRAME_KEYS = (ROBOT_RC, AGENTS_RC, AGENT_MASK, AGENT_IS_STATIC)  # = envs.factory.HISTORY_KEYS
-ACTION_FRAMES = ("robot", "world")
-
-
-def robot_to_world(action: Tensor, robot: Tensor) -> Tensor:
-    """(..., 2) velocity in the robot-centric frame (+x to the goal) -> world frame; ``robot`` (..., 9)."""
-    to_goal = robot[..., 5:7] - robot[..., 0:2]
-    rot = torch.atan2(to_goal[..., 1], to_goal[..., 0])
-    c, s = torch.cos(rot).to(action.dtype), torch.sin(rot).to(action.dtype)
-    ax, ay = action[..., 0], action[..., 1]
-    return torch.stack((ax * c - ay * s, ax * s + ay * c), dim=-1)
-
-
-class RobotCentricAction(Transform):
-    """Env transform: the policy's ``ACTION`` (robot-centric, holonomic) -> world frame for the simulator.
-
-    Inverse-only (``in_keys_inv = [ACTION]``): TorchRL applies it to a shallow copy of the step
-    input, so the collected ``ACTION`` stays the policy's own (robot-centric) sample, whose
-    log-prob the PPO ratio needs. Reads the current ``ROBOT_STATE`` (world) of the same input.
-    The rotation keeps the norm, so the simulator's ``v_pref`` clip acts as without it.
-    """
-
-    def __init__(self) -> None:
-        super().__init__(in_keys=[], out_keys=[], in_keys_inv=[ACTION], out_keys_inv=[ACTION])
-
-    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
-        tensordict.set(ACTION, robot_to_world(tensordict.get(ACTION), tensordict.get(ROBOT_STATE)))
-        return tensordict
-
-
-class ActionToWorld(nn.Module):
-    """``(action, robot_state)`` -> world-frame action: `RobotCentricAction` as a policy module."""
-
-    def forward(self, action: Tensor, robot: Tensor) -> Tensor:
-        return robot_to_world(action, robot)
 
 
 def atomic_save(obj: Any, path: str | Path) -> Path:
@@ -112,117 +50,3 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     if missing:
         raise ValueError(f"checkpoint {str(path)!r}: not a navidiff training checkpoint (missing {missing})")
     return dict(ckpt)
-
-
-class ObservationHistory(nn.Module):
-    """World-frame observation -> robot-centric frame and the last-T window, the window kept here.
-
-    in: ``ROBOT_STATE`` (B, 9), ``AGENTS`` (B, N, 5), ``AGENT_MASK`` (B, N), ``AGENT_IS_STATIC``
-    (B, N), ``STEP_COUNT`` (B,). out: ``ROBOT_RC`` (B, 9), ``AGENTS_RC`` (B, N, 7) and, if
-    ``history > 0``, ``("hist", k)`` (B, T, ...) for those four keys, equal to what
-    ``make_env(cfg)``'s transforms produce. An env at ``step_count == 0`` starts a fresh window (T
-    copies of the frame); ``step_count`` one above the last call's shifts the window; the same
-    ``step_count`` again replaces the newest frame (calling twice on one observation is harmless).
-    A gap in ``step_count`` raises: the module must see every step of the rollout.
-
-    Args:
-        history: T, frames of the window (0: no window).
-        use_heading: observe the heading (unicycle robots), as `RobotCentricTransform`.
-    """
-
-    def __init__(self, history: int, use_heading: bool = False) -> None:
-        super().__init__()
-        if history < 0:
-            raise ValueError(f"history={history}: must be >= 0")
-        self.history = int(history)
-        self.use_heading = bool(use_heading)
-        self._window: list[Tensor] | None = None
-        self._step: Tensor | None = None
-
-    def reset(self) -> None:
-        """Forgets the window (the next call must be at ``step_count == 0``)."""
-        self._window, self._step = None, None
-
-    def forward(self, robot: Tensor, agents: Tensor, mask: Tensor, is_static: Tensor,
-                step_count: Tensor) -> tuple[Tensor, ...]:
-        robot_rc, agents_rc = robot_centric(robot, agents, mask, self.use_heading)
-        if self.history == 0:
-            return robot_rc, agents_rc
-        frames = (robot_rc, agents_rc, mask, is_static)
-        step = step_count.reshape(-1).long()
-        fresh = step == 0
-        full = [f.unsqueeze(1).expand(f.shape[0], self.history, *f.shape[1:]) for f in frames]
-        old = self._window
-        if old is None or any(w.shape != f.shape for w, f in zip(old, full)):  # new batch size or agent count
-            if not bool(fresh.all()):
-                raise RuntimeError("ObservationHistory: a new batch must start at step_count 0 (a fresh reset)")
-            windows = [w.clone() for w in full]
-        else:
-            same = step == self._step
-            if not bool((fresh | same | (step == self._step + 1)).all()):
-                raise RuntimeError("ObservationHistory: step_count skipped a step; the policy must see every step")
-            windows = []
-            for w, f, base in zip(old, frames, full):
-                shifted = torch.cat([w[:, 1:], f.unsqueeze(1)], dim=1)
-                replaced = torch.cat([w[:, :-1], f.unsqueeze(1)], dim=1)
-                b = (-1, *([1] * (w.dim() - 1)))
-                out = torch.where(same.view(b), replaced, shifted)
-                windows.append(torch.where(fresh.view(b), base, out))
-        self._window, self._step = windows, step.clone()
-        return (robot_rc, agents_rc, *windows)
-
-
-class DeployPolicy(TensorDictSequential):
-    """``ObservationHistory``, the actor, then (robot-frame actions) ``ActionToWorld``; deterministic.
-
-    Reads the bare env's world-frame observation and writes a world-frame ``keys.ACTION`` (and
-    whatever the actor writes), so it runs in ``navidiff.eval.evaluate`` like any non-learned
-    policy. One instance per rollout at a time (the window lives in the module).
-
-    Args:
-        actor: the trained actor (reads the robot-centric keys, writes ``ACTION``).
-        history: T of the window the actor reads (0: the flat robot-centric keys).
-        use_heading: observe the heading (unicycle robots).
-        action_frame: ``robot`` (the actor commands robot-centric velocities) or ``world``.
-        exploration: the actor's exploration type (deterministic: the squashed median).
-    """
-
-    def __init__(self, actor: TensorDictModule, history: int, use_heading: bool = False,
-                 action_frame: str = "robot",
-                 exploration: ExplorationType = ExplorationType.DETERMINISTIC) -> None:
-        if action_frame not in ACTION_FRAMES:
-            raise ValueError(f"action_frame={action_frame!r}: allowed: {', '.join(ACTION_FRAMES)}")
-        obs = ObservationHistory(history, use_heading)
-        out_keys = [ROBOT_RC, AGENTS_RC] + ([hist_key(k) for k in _FRAME_KEYS] if history > 0 else [])
-        frames = TensorDictModule(obs, in_keys=[ROBOT_STATE, AGENTS, AGENT_MASK, AGENT_IS_STATIC, STEP_COUNT],
-                                  out_keys=out_keys)
-        modules = [frames, actor]
-        if action_frame == "robot":
-            modules.append(TensorDictModule(ActionToWorld(), in_keys=[ACTION, ROBOT_STATE], out_keys=[ACTION]))
-        super().__init__(*modules)
-        self.exploration = exploration
-
-    def forward(self, tensordict: TensorDictBase, *args: Any, **kwargs: Any) -> TensorDictBase:
-        with set_exploration_type(self.exploration), torch.no_grad():
-            return super().forward(tensordict, *args, **kwargs)
-
-    def reset(self) -> None:
-        """Forgets the observation window."""
-        self.module[0].module.reset()
-
-
-def action_frame_of(action_frame: str, kinematics: str) -> str:
-    """The frame the actor commands in: ``action_frame`` for a holonomic robot, ``world`` for a unicycle.
-
-    (A unicycle's ``(v, omega)`` is already relative to the robot's heading.)
-    """
-    if action_frame not in ACTION_FRAMES:
-        raise ValueError(f"action_frame={action_frame!r}: allowed: {', '.join(ACTION_FRAMES)}")
-    return action_frame if kinematics == "holonomic" else "world"
-
-
-def make_deploy_policy(actor: TensorDictModule, history: int, kinematics: str = "holonomic",
-                       action_frame: str = "robot") -> DeployPolicy:
-    """The actor wrapped for bare-env evaluation; ``kinematics`` as ``env.robot.kinematics``."""
-    return DeployPolicy(actor, history, use_heading=kinematics == "unicycle",
-                        action_frame=action_frame_of(action_frame, kinematics))

@@ -36,9 +36,9 @@ from navidiff.eval.evaluate import TEST_SEED_BASE, evaluate
 from navidiff.eval.metrics import per_episode, summarize
 from navidiff.eval.rollout import rollout_events
 from navidiff.objectives.ppo import check_algo, frames_per_batch, normalize_advantage
-from navidiff.train.checkpoint import (
-    CHECKPOINT_VERSION, RobotCentricAction, action_frame_of, atomic_save, load_checkpoint, make_deploy_policy,
-)
+from navidiff.deploy.policy import make_deploy_policy
+from navidiff.envs.action_frame import RobotCentricAction, action_frame_of
+from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, load_checkpoint
 from navidiff.train.logging import make_logger
 
 __all__ = [
