@@ -55,6 +55,11 @@ class StepResult:
     d_min: Tensor
 
 
+def _append_agent(crowd: tuple[Tensor, ...], extra: tuple[Tensor, ...]) -> tuple[Tensor, ...]:
+    """Each crowd tensor (B, N, ...) with the matching per-env tensor (B, ...) appended as agent N."""
+    return tuple(torch.cat((c, e.unsqueeze(1)), 1) for c, e in zip(crowd, extra))
+
+
 class CrowdSim:
     """Batched crowd simulator of ``batch_size`` independent envs.
 
@@ -234,19 +239,17 @@ class CrowdSim:
         if n == 0:
             return torch.zeros_like(s.pos)
         visible = cfg.robot.visible
+        always = torch.ones_like(s.mask[:, 0])  # the visible robot is always a real agent
         if cfg.human_policy == "orca":
             d = s.goal - s.pos
             # d / |d| if |d| > 1 else d  ==  d / max(|d|, 1)
             pref = d / torch.linalg.vector_norm(d, dim=-1, keepdim=True).clamp_min(1.0)
             pref = torch.where(moving.unsqueeze(-1), pref, 0.0)
-            pos, vel, radius, max_speed, mask = s.pos, s.vel, s.radius + self._orca_pad, s.v_pref, s.mask
+            crowd = (s.pos, s.vel, pref, s.radius + self._orca_pad, s.v_pref, s.mask)
             if visible:
-                pos = torch.cat((pos, s.robot_pos.unsqueeze(1)), 1)
-                vel = torch.cat((vel, s.robot_vel.unsqueeze(1)), 1)
-                pref = torch.cat((pref, s.robot_vel.unsqueeze(1)), 1)
-                radius = torch.cat((radius, (s.robot_radius + self._orca_pad).unsqueeze(1)), 1)
-                max_speed = torch.cat((max_speed, s.robot_v_pref.unsqueeze(1)), 1)
-                mask = torch.cat((mask, torch.ones_like(mask[:, :1])), 1)
+                crowd = _append_agent(crowd, (s.robot_pos, s.robot_vel, s.robot_vel,
+                                              s.robot_radius + self._orca_pad, s.robot_v_pref, always))
+            pos, vel, pref, radius, max_speed, mask = crowd
             o = cfg.orca
             new = orca_step(
                 pos,
@@ -261,14 +264,11 @@ class CrowdSim:
                 dt=self.dt,
             )
         else:
-            pos, vel, goal, radius, v_pref, mask = s.pos, s.vel, s.goal, s.radius, s.v_pref, s.mask
+            crowd = (s.pos, s.vel, s.goal, s.radius, s.v_pref, s.mask)
             if visible:
-                pos = torch.cat((pos, s.robot_pos.unsqueeze(1)), 1)
-                vel = torch.cat((vel, s.robot_vel.unsqueeze(1)), 1)
-                goal = torch.cat((goal, s.robot_goal.unsqueeze(1)), 1)
-                radius = torch.cat((radius, s.robot_radius.unsqueeze(1)), 1)
-                v_pref = torch.cat((v_pref, s.robot_v_pref.unsqueeze(1)), 1)
-                mask = torch.cat((mask, torch.ones_like(mask[:, :1])), 1)
+                crowd = _append_agent(crowd, (s.robot_pos, s.robot_vel, s.robot_goal, s.robot_radius,
+                                              s.robot_v_pref, always))
+            pos, vel, goal, radius, v_pref, mask = crowd
             sf = cfg.sf
             new = sf_step(pos, vel, goal, radius, v_pref, mask, A=sf.A, B=sf.B, KI=sf.KI, dt=self.dt)
         return torch.where(moving.unsqueeze(-1), new[:, :n], 0.0)
