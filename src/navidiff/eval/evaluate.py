@@ -81,18 +81,25 @@ def load_policy(path: str | Path) -> TensorDictModule:
 
 def evaluate_setting(
     policy: TensorDictModule, cfg: DictConfig, humans: int, episodes: int,
-    on_step: Callable[[int], None] | None = None,
+    on_step: Callable[[int], None] | None = None, seed: int | None = None, bootstrap: int | None = None,
 ) -> tuple[dict[str, Any], dict[str, torch.Tensor], dict[str, torch.Tensor]]:
-    """Run ``episodes`` test episodes with ``humans`` humans; returns summary, per-episode values, record."""
+    """Run ``episodes`` episodes with ``humans`` humans; returns summary, per-episode values, record.
+
+    ``seed`` defaults to the test stream (``test_seed(humans)``); training validation passes its
+    own stream. ``bootstrap`` defaults to ``cfg.eval.bootstrap`` resamples.
+    """
     env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
     env_cfg["num_humans"] = int(humans)
-    env = make_env(env_cfg, batch_size=episodes, device=cfg.device, dtype=cfg.dtype, seed=test_seed(humans),
-                   transforms=False)
+    seed = test_seed(humans) if seed is None else int(seed)
+    env = make_env(env_cfg, batch_size=episodes, device=cfg.device, dtype=cfg.dtype, seed=seed, transforms=False)
     ev = cfg.eval
+    if hasattr(policy, "reset"):  # a stateful policy (DeployPolicy's observation window) starts afresh
+        policy.reset()
     with torch.no_grad():
         record = rollout_events(env, policy, on_step=on_step)
     values = per_episode(record, discomfort_dist=float(ev.discomfort_dist), gamma=float(ev.gamma))
-    summary = summarize(values, bootstrap=int(ev.bootstrap), seed=int(ev.bootstrap_seed))
+    n_boot = int(ev.bootstrap) if bootstrap is None else int(bootstrap)
+    summary = summarize(values, bootstrap=n_boot, seed=int(ev.bootstrap_seed))
     return summary, values, record
 
 

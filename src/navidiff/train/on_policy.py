@@ -31,13 +31,11 @@ from torchrl.envs.utils import ExplorationType
 from tqdm import tqdm
 
 from navidiff import keys
-from navidiff.envs.factory import apply_threads, make_env
-from navidiff.eval.evaluate import TEST_SEED_BASE, evaluate
-from navidiff.eval.metrics import per_episode, summarize
-from navidiff.eval.rollout import rollout_events
-from navidiff.objectives.ppo import check_algo, frames_per_batch, normalize_advantage
 from navidiff.deploy.policy import make_deploy_policy
 from navidiff.envs.action_frame import RobotCentricAction, action_frame_of
+from navidiff.envs.factory import apply_threads, make_env
+from navidiff.eval.evaluate import TEST_SEED_BASE, evaluate, evaluate_setting
+from navidiff.objectives.ppo import check_algo, frames_per_batch, normalize_advantage
 from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, load_checkpoint
 from navidiff.train.logging import make_logger
 
@@ -146,16 +144,8 @@ def validate(policy: TensorDictModule, cfg: DictConfig, episodes: int, humans: i
     from training (``cfg.seed`` < ``VALIDATION_SEED_BASE``) and test (``TEST_SEED_BASE``) seeds.
     """
     humans = int(cfg.env.num_humans if humans is None else humans)
-    env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
-    env_cfg["num_humans"] = humans
-    env = make_env(env_cfg, batch_size=int(episodes), device=cfg.device, dtype=cfg.dtype,
-                   seed=validation_seed(humans), transforms=False)
-    if hasattr(policy, "reset"):
-        policy.reset()
-    record = rollout_events(env, policy)
-    ev = cfg.eval
-    values = per_episode(record, discomfort_dist=float(ev.discomfort_dist), gamma=float(ev.gamma))
-    return summarize(values, bootstrap=0)
+    summary, _, _ = evaluate_setting(policy, cfg, humans, int(episodes), seed=validation_seed(humans), bootstrap=0)
+    return summary
 
 
 def _mismatch(old: Any, new: Any, prefix: str = "") -> list[str]:
