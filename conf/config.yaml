@@ -34,6 +34,7 @@ experiment_name: default  # names the training run folder and the policy in repo
 run_dir: ${output_dir}/${experiment_name}/seed${seed}  # training run folder: fixed by the command (no clock), so a rerun resumes
 train:  # the training loop (navidiff.train.on_policy.run_ppo, docs/training.md)
   resume: true  # continue from <run_dir>/checkpoint.pt when it exists; false starts over in the same folder
+  init_from: null  # path of a checkpoint.pt: start a new run from its actor/critic weights (fresh optimizer and counters); ignored when resuming
   max_iterations: null  # stop this invocation after N iterations (checkpoint kept, no final eval); rerun to continue
   checkpoint_every: 10  # iterations between atomic checkpoints (also written at the end); 0 = only at the end
   eval_every: 10  # iterations between validations on the validation seed stream; 0 disables

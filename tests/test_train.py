@@ -18,7 +18,7 @@ from navidiff.eval.evaluate import TEST_SEED_BASE, load_policy
 from navidiff.eval.rollout import rollout_events
 from navidiff.objectives.ppo import frames_per_batch
 from navidiff.deploy import ObservationHistory, make_deploy_policy
-from navidiff.train.checkpoint import atomic_save, load_checkpoint
+from navidiff.train.checkpoint import atomic_save, load_checkpoint, warm_start
 from navidiff.train.logging import CSVWriter, make_logger
 from navidiff.train.on_policy import (
     VALIDATION_SEED_BASE, make_collector, make_loss, make_models, make_optimizer, make_train_env, update,
@@ -184,6 +184,27 @@ def test_train_recipe_smoke_kill_and_resume(tmp_path) -> None:
 
     out = _train(run)  # finished: nothing is trained or logged again
     assert "nothing to do" in out.stdout and len(_csv(run)) == 4
+
+
+def test_warm_start_copies_weights_and_rejects_another_model(tmp_path) -> None:
+    """train.init_from: the new run's actor and critic equal the source's; another encoder width is refused."""
+    cfg = _compose(SMALL)
+    env = make_train_env(cfg)
+    torch.manual_seed(1)
+    src_actor, src_critic = make_models(cfg, env)
+    ckpt = {k: 0 for k in ("optimizer", "iteration", "frames", "torch_rng", "env_rng", "sampler_rng", "logger",
+                           "best_success", "seconds", "wall_seconds", "config", "version")}
+    atomic_save({**ckpt, "actor": src_actor.state_dict(), "critic": src_critic.state_dict()}, tmp_path / "c.pt")
+    torch.manual_seed(2)
+    actor, critic = make_models(cfg, env)
+    assert not torch.equal(next(iter(actor.parameters())), next(iter(src_actor.parameters())))
+    warm_start(tmp_path / "c.pt", {"actor": actor, "critic": critic})
+    for new, old in ((actor, src_actor), (critic, src_critic)):
+        a, b = new.state_dict(), old.state_dict()
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    wide, _ = make_models(_compose([*SMALL, "model.encoder.d_model=48"]), env)
+    with pytest.raises(ValueError, match="init_from=.*actor does not fit this model config"):
+        warm_start(tmp_path / "c.pt", {"actor": wide})
 
 
 def _constant(action: list[float]) -> TensorDictModule:

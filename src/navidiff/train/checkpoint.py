@@ -18,7 +18,7 @@ from typing import Any, Mapping
 
 import torch
 
-__all__ = ["CHECKPOINT_KEYS", "CHECKPOINT_VERSION", "atomic_save", "load_checkpoint"]
+__all__ = ["CHECKPOINT_KEYS", "CHECKPOINT_VERSION", "atomic_save", "load_checkpoint", "warm_start"]
 
 CHECKPOINT_KEYS = (
     "actor", "critic", "optimizer", "iteration", "frames", "torch_rng", "env_rng", "sampler_rng",
@@ -50,3 +50,23 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     if missing:
         raise ValueError(f"checkpoint {str(path)!r}: not a navidiff training checkpoint (missing {missing})")
     return dict(ckpt)
+
+
+def warm_start(path: str | Path, modules: Mapping[str, torch.nn.Module]) -> dict[str, Any]:
+    """Loads the named state dicts of checkpoint ``path`` into ``modules`` (e.g. ``{"actor": actor}``).
+
+    Only weights move: optimizer, counters and RNG states stay those of the new run. A module whose
+    parameters do not fit (another model config) raises naming the checkpoint, the module and the
+    mismatching keys. Returns the checkpoint (its ``config``, ``frames`` ... describe the source run).
+    """
+    ckpt = load_checkpoint(path)
+    for name, module in modules.items():
+        theirs, ours = ckpt[name], module.state_dict()
+        bad = sorted(set(theirs) ^ set(ours)) + sorted(k for k in set(theirs) & set(ours)
+                                                      if theirs[k].shape != ours[k].shape)
+        if bad:
+            raise ValueError(f"train.init_from={str(path)!r}: its {name} does not fit this model config "
+                             f"(keys or shapes differ: {bad[:5]}{' ...' if len(bad) > 5 else ''}); "
+                             "use the same model.* settings as the source run")
+        module.load_state_dict(theirs)
+    return ckpt

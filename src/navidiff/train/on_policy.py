@@ -36,7 +36,7 @@ from navidiff.envs.action_frame import RobotCentricAction, action_frame_of
 from navidiff.envs.factory import apply_threads, make_env
 from navidiff.eval.evaluate import TEST_SEED_BASE, evaluate, evaluate_setting
 from navidiff.objectives.ppo import check_algo, frames_per_batch, normalize_advantage
-from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, load_checkpoint
+from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, load_checkpoint, warm_start
 from navidiff.train.logging import make_logger
 
 __all__ = [
@@ -194,6 +194,10 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
         env.base_env._gen.set_state(ckpt["env_rng"])
         sampler.set_state(ckpt["sampler_rng"])
         state = {k: ckpt[k] for k in state}
+    elif tr.get("init_from"):
+        src = warm_start(str(tr.init_from), {"actor": actor, "critic": critic})
+        print(f"warm start: actor and critic from {tr.init_from} ({int(src['frames'])} frames, "
+              f"iteration {int(src['iteration'])}); optimizer and counters start fresh", flush=True)
     OmegaConf.save(cfg, run_dir / "config.yaml")
     logger = make_logger(cfg.logger, run_dir, cfg, state=state["logger"])
     logger.truncate(state["iteration"])  # drop rows after the checkpoint (all of them when starting over)
