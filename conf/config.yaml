@@ -5,11 +5,13 @@ defaults:  # one option per group; override on the CLI with group=option
   - policy: linear  # non-learned robot policy for recipes/evaluate.py (conf/policy/*.yaml)
   - model/encoder: star  # observation encoder of actor and critic (conf/model/encoder/*.yaml)
   - model/actor: gaussian  # policy head (conf/model/actor/*.yaml)
+  - model/ph: none  # port-Hamiltonian stage between encoder and actor head: none | port_hamiltonian (conf/model/ph/*.yaml)
   - model/critic: value  # critic head, own encoder (conf/model/critic/*.yaml)
   - algo: ppo  # training algorithm and its hyperparameters (conf/algo/*.yaml, docs/training.md)
   - logger: csv  # training metrics sink: csv | wandb | none (conf/logger/*.yaml)
   - _self_  # fields below override the groups above
   - experiment: null  # experiment=NAME applies conf/experiment/NAME.yaml (# @package _global_) last
+  - sweep: null  # sweep=NAME (with -m) applies conf/sweep/NAME.yaml after the experiment: shared budget + sweeper params
 
 seed: 0  # seed of the env generator (and of everything a recipe seeds); null draws a fresh one
 device: cpu  # torch device of the simulator tensors: cpu, cuda, cuda:1, ...

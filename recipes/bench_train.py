@@ -38,6 +38,7 @@ def worker(args: argparse.Namespace) -> dict:
     import torch
 
     from navidiff.envs.factory import make_env_config
+    from navidiff.models.factory import make_eps_aux_loss
     from navidiff.objectives.ppo import frames_per_batch
     from navidiff.train.on_policy import make_collector, make_loss, make_models, make_optimizer, make_train_env, update
 
@@ -52,6 +53,7 @@ def worker(args: argparse.Namespace) -> dict:
     actor, critic = make_models(cfg, env)
     loss, gae = make_loss(cfg, actor, critic)
     optim = make_optimizer(cfg.algo, loss)
+    aux = make_eps_aux_loss(actor)
     fpb = frames_per_batch(cfg.algo)
     n = args.warmup + args.iterations
     collector = make_collector(env, actor, cfg.algo, n * fpb)
@@ -60,7 +62,7 @@ def worker(args: argparse.Namespace) -> dict:
     t = time.perf_counter()
     for i, batch in enumerate(collector):
         t1 = time.perf_counter()
-        update(batch, loss, gae, optim, cfg.algo, gen)
+        update(batch, loss, gae, optim, cfg.algo, gen, aux)
         t2 = time.perf_counter()
         if i >= args.warmup:
             t_col, t_upd = t_col + t1 - t, t_upd + t2 - t1

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import pytest
 import torch
@@ -10,10 +11,11 @@ from torchrl.envs.utils import check_env_specs
 
 from navidiff import keys
 from navidiff.envs import CrowdNavEnv
-from navidiff.sim.config import EnvConfig, RobotConfig
+from navidiff.sim.config import EnvConfig, PreferenceConfig, RobotConfig
 
 OBS_KEYS = (
-    keys.ROBOT_STATE, keys.AGENTS, keys.AGENT_MASK, keys.AGENT_IS_STATIC, keys.EVENT, keys.D_MIN, keys.STEP_COUNT
+    keys.ROBOT_STATE, keys.AGENTS, keys.AGENT_MASK, keys.AGENT_IS_STATIC, keys.PREFERENCE, keys.EVENT, keys.D_MIN,
+    keys.STEP_COUNT,
 )
 
 
@@ -174,3 +176,35 @@ def test_reset_output_is_a_fresh_tensordict() -> None:
     assert set(OBS_KEYS) <= set(td.keys()) and not td[keys.DONE].any()
     assert (td[keys.EVENT] == keys.EVENT_RUNNING).all() and (td[keys.STEP_COUNT] == 0).all()
     assert torch.isfinite(td[keys.D_MIN]).all() and (td[keys.D_MIN] > 0).all()
+
+
+def test_preference_is_fixed_by_default_and_drawn_per_episode_from_ranges() -> None:
+    """Degenerate ranges: the configured constants and the same scenes as before; ranges: new draws at resets only."""
+    fixed = CrowdNavEnv(tiny(), batch_size=4, seed=3)
+    td = fixed.reset()
+    assert torch.equal(td[keys.PREFERENCE], torch.tensor([[0.25, 0.0, 1.0]]).expand(4, 3))
+    pref = PreferenceConfig(social_distance_range=(0.1, 1.0), sides=(-1, 1), speed_fraction_range=(0.5, 1.0))
+    env = CrowdNavEnv(tiny(preference=pref), batch_size=256, seed=3)
+    out = env.reset()
+    assert torch.equal(out[keys.AGENTS], fixed.__class__(tiny(), batch_size=256, seed=3).reset()[keys.AGENTS])
+    p = out[keys.PREFERENCE]
+    assert ((p[:, 0] >= 0.1) & (p[:, 0] <= 1.0)).all() and p[:, 0].std() > 0.2
+    assert set(p[:, 1].tolist()) == {-1.0, 1.0} and ((p[:, 2] >= 0.5) & (p[:, 2] <= 1.0)).all()
+    nxt = env.step(to_goal(out))["next"]
+    assert torch.equal(nxt[keys.PREFERENCE], p)  # constant within an episode
+    mask = torch.zeros(256, dtype=torch.bool)
+    mask[:8] = True
+    nxt[keys.RESET] = mask.unsqueeze(-1)
+    again = env.reset(nxt)[keys.PREFERENCE]
+    assert torch.equal(again[8:], p[8:]) and not torch.equal(again[:8], p[:8])
+
+
+@pytest.mark.parametrize("field, value, needle", [
+    ("social_distance_range", (0.5, 0.2), "env.preference.social_distance_range=(0.5, 0.2)"),
+    ("sides", (2,), "env.preference.sides=(2,)"),
+    ("speed_fraction_range", (0.5, 1.5), "hi must be <= 1"),
+])
+def test_bad_preference_ranges_name_the_field(field: str, value: object, needle: str) -> None:
+    cfg = tiny(preference=PreferenceConfig(**{field: value}))
+    with pytest.raises(ValueError, match=re.escape(needle)):
+        cfg.validate()

@@ -44,7 +44,7 @@ def _box(env: object) -> tuple[torch.Tensor, torch.Tensor]:
 
 def test_groups_are_complete() -> None:
     assert {"star", "mlp"} <= set(OPTIONS["encoder"])
-    assert "gaussian" in OPTIONS["actor"] and "value" in OPTIONS["critic"]
+    assert OPTIONS["actor"] == ["diffusion", "gaussian"] and "value" in OPTIONS["critic"]
 
 
 @pytest.mark.parametrize("history", [6, 0])
@@ -61,7 +61,9 @@ def test_every_option_builds_actor_and_critic(encoder: str, history: int) -> Non
                 critic(td)
             b, n, d = 4, env.observation_spec[keys.AGENTS_RC].shape[-2], cfg.model.encoder.d_model
             assert td[keys.AGENT_FEAT].shape == (b, n + 1, d) and td[keys.ROBOT_FEAT].shape == (b, d)
-            assert td[keys.LOC].shape == td[keys.SCALE].shape == (b, 2) and (td[keys.SCALE] > 0).all()
+            loc = keys.LOC if actor_name == "gaussian" else keys.CAND_ACTIONS
+            k = () if actor_name == "gaussian" else (cfg.model.actor.candidates,)
+            assert td[loc].shape == (b, *k, 2) and td[keys.SCALE].shape == (b, 2) and (td[keys.SCALE] > 0).all()
             assert td[keys.ACTION].shape == (b, 2) and td[actor.log_prob_keys[0]].shape == (b,)
             assert td[keys.STATE_VALUE].shape == (b, 1)
             assert actor.log_prob_keys[0] == keys.ACTION_LOG_PROB

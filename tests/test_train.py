@@ -16,6 +16,7 @@ from navidiff.envs.factory import make_env
 from navidiff.envs.transforms import hist_key
 from navidiff.eval.evaluate import TEST_SEED_BASE, load_policy
 from navidiff.eval.rollout import rollout_events
+from navidiff.models.factory import make_eps_aux_loss
 from navidiff.objectives.ppo import frames_per_batch
 from navidiff.deploy import ObservationHistory, make_deploy_policy
 from navidiff.train.checkpoint import atomic_save, load_checkpoint, warm_start
@@ -28,7 +29,7 @@ from navidiff.train.on_policy import (
 from conftest import REPO_ROOT
 
 CONF = REPO_ROOT / "conf"
-GROUPS = {g: sorted(p.stem for p in (CONF / g).glob("*.yaml")) for g in ("algo", "logger", "experiment")}
+GROUPS = {g: sorted(p.stem for p in (CONF / g).glob("*.yaml")) for g in ("algo", "logger", "experiment", "model/ph", "sweep")}
 SMALL = ["env=tiny", "env.num_humans=3", "algo.num_envs=4", "algo.rollout_steps=5", "threads=1"]
 FRAME_KEYS = (keys.ROBOT_RC, keys.AGENTS_RC, keys.AGENT_MASK, keys.AGENT_IS_STATIC)
 
@@ -39,7 +40,9 @@ def _compose(overrides: list[str]):
 
 
 def test_groups_are_complete() -> None:
-    assert GROUPS == {"algo": ["ppo"], "logger": ["csv", "none", "wandb"], "experiment": ["demo", "navistar"]}
+    assert GROUPS == {"algo": ["ppo"], "logger": ["csv", "none", "wandb"], "model/ph": ["none", "port_hamiltonian"],
+                      "sweep": ["ablation"],
+                      "experiment": ["demo", "navidiff", "navistar", "navistar_diff", "navistar_ph"]}
 
 
 def test_seed_streams_are_disjoint() -> None:
@@ -62,7 +65,11 @@ def test_every_option_composes_and_instantiates(option, tmp_path, monkeypatch) -
     collector = make_collector(env, actor, cfg.algo, frames_per_batch(cfg.algo))
     batch = next(iter(collector))
     collector.shutdown()
-    stats = update(batch, loss, gae, optim, cfg.algo, torch.Generator().manual_seed(0))
+    aux = make_eps_aux_loss(actor)
+    stats = update(batch, loss, gae, optim, cfg.algo, torch.Generator().manual_seed(0), aux)
+    diffusion = cfg.model.actor._target_.endswith("make_diffusion_actor")
+    assert (aux is not None) == diffusion and ("loss_eps" in stats) == diffusion
+    assert (keys.PH_ACTION in batch.keys()) == cfg.model.ph._target_.endswith("make_port_hamiltonian")
     assert batch.numel() == 20 and all(torch.isfinite(torch.tensor(v)) for v in stats.values())
     logger = make_logger(cfg.logger, tmp_path, cfg)
     logger.log({"iteration": 1, **stats}, step=1)

@@ -41,3 +41,7 @@ robot:  # CrowdNav [robot]
 replay:  # recorded-crowd replay, used only with human_policy=replay (docs/replay.md); CrowdNav has none
   scene: zara1  # envs/replay/<scene>.yaml: eth | hotel | univ | zara1 | zara2
   data_dir: ../shared/data/ethucy  # ETH/UCY folder; a relative path resolves against the repo root, not the CWD
+preference:  # per-episode human preferences, observed as `preference` (part of the condition I_C, docs/models.md)
+  social_distance_range: [0.25, 0.25]  # m, U(lo, hi) preferred robot-human gap (0.25 = reward.discomfort_dist)
+  sides: [0]  # passing side drawn uniformly from this list: -1 left, 0 none, +1 right
+  speed_fraction_range: [1.0, 1.0]  # U(lo, hi) fraction of v_pref the person wants the robot to keep (<= 1)

@@ -41,3 +41,17 @@ LOC = "loc"  # (B, 2) pre-tanh location of the Gaussian policy head
 SCALE = "scale"  # (B, 2) pre-tanh standard deviation of the Gaussian policy head
 ACTION_LOG_PROB = "action_log_prob"  # (B,) log-prob of ACTION under the policy (tensordict 0.15 default name)
 STATE_VALUE = "state_value"  # (B, 1) critic output V(s)
+# --- preferences and the condition I_C (env + navidiff.models.condition) --------------------------
+PREFERENCE = "preference"  # (B, 3) per-episode [social_distance m, passing_side -1/0/+1, speed_fraction]
+COND = "cond"  # (B, c) I_C: preference + pooled static-obstacle features (ConditionEncoder)
+# --- port-Hamiltonian layer (navidiff.models.port_hamiltonian) ------------------------------------
+PH_ACTION = "ph_action"  # (B, 2) a_PH = clip_norm(v_r + T u, speed_fraction * v_pref), robot-centric frame
+PH_FORCE = "ph_force"  # (B, 2) IDA-PBC robot command u
+PH_ENERGY = "ph_energy"  # (B,) learned Hamiltonian H(x) at the current state
+PH_R = "ph_R"  # (B, 4M, 4M) dissipation matrix (debug=True only; M = N + 1 agents, robot first)
+PH_J = "ph_J"  # (B, 4M, 4M) interconnection matrix (debug=True only)
+PH_GRAD_H = "ph_grad_H"  # (B, M, 4) dH/dx per agent [dq, dp] (debug=True only)
+# --- leapfrog diffusion head and mixture policy (navidiff.models.diffusion / mixture) --------------
+CAND_ACTIONS = "cand_actions"  # (B, K, 2) pre-tanh locations of the K candidate actions (mixture components)
+LED_MU = "led_mu"  # (B, 2) initializer mean (pre-tanh)
+LED_LOGVAR = "led_logvar"  # (B, 1) initializer log-variance

@@ -6,6 +6,8 @@ Observation (world frame, all batch first):
 - ``agents`` (B, N, 5): ``[px, py, vx, vy, radius]`` of humans and static obstacles (padded
   agents are all zero);
 - ``agent_mask``, ``agent_is_static`` (B, N) bool;
+- ``preference`` (B, 3): ``[social_distance, passing_side, speed_fraction]``, drawn per episode
+  from ``cfg.preference`` (the human-preference part of the condition I_C);
 - ``event`` (B,) int64 (``keys.EVENT_*``), ``d_min`` (B,) swept robot-agent boundary distance of
   the last step (after a reset: the distance of the fresh scene), ``step_count`` (B,) int64.
 
@@ -30,6 +32,7 @@ from navidiff.sim.kinematics import action_bounds
 
 ROBOT_STATE_DIM = 9
 AGENT_DIM = 5
+PREFERENCE_DIM = 3  # social_distance (m), passing_side (-1 / 0 / +1), speed_fraction
 
 
 class CrowdNavEnv(EnvBase):
@@ -68,6 +71,7 @@ class CrowdNavEnv(EnvBase):
         self.float_dtype = dtype
         self.sim = CrowdSim(cfg, batch_size, device=device, dtype=dtype)
         self._gen = torch.Generator(device=device)
+        self._preference = self._fixed_preference(batch_size)
         self._make_specs()
         self._set_seed(seed)
 
@@ -79,6 +83,7 @@ class CrowdNavEnv(EnvBase):
                 keys.AGENTS: Unbounded(shape=(n, AGENT_DIM), device=dev, dtype=f),
                 keys.AGENT_MASK: Categorical(2, shape=(n,), device=dev, dtype=torch.bool),
                 keys.AGENT_IS_STATIC: Categorical(2, shape=(n,), device=dev, dtype=torch.bool),
+                keys.PREFERENCE: Unbounded(shape=(PREFERENCE_DIM,), device=dev, dtype=f),
                 keys.EVENT: Categorical(len(keys.EVENT_NAMES), shape=(), device=dev, dtype=torch.int64),
                 keys.D_MIN: Unbounded(shape=(), device=dev, dtype=f),
                 keys.STEP_COUNT: Unbounded(shape=(), device=dev, dtype=torch.int64),
@@ -120,6 +125,7 @@ class CrowdNavEnv(EnvBase):
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: object) -> TensorDictBase:
         mask = tensordict.get(keys.RESET, None) if tensordict is not None else None
         self.sim.reset(self._gen, mask)
+        self._draw_preference(mask)
         b = self.batch_size[0]
         no = torch.zeros(b, 1, dtype=torch.bool, device=self.device)
         event = torch.full((b,), keys.EVENT_RUNNING, dtype=torch.long, device=self.device)
@@ -139,6 +145,26 @@ class CrowdNavEnv(EnvBase):
         out[keys.TERMINATED] = terminated
         out[keys.TRUNCATED] = truncated
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
+
+    def _fixed_preference(self, b: int) -> Tensor:
+        pr = self.cfg.preference
+        lo = [pr.social_distance_range[0], float(pr.sides[0]), pr.speed_fraction_range[0]]
+        return torch.tensor(lo, dtype=self.float_dtype, device=self.device).expand(b, PREFERENCE_DIM).clone()
+
+    def _draw_preference(self, mask: Tensor | None) -> None:
+        """New preferences for the reset envs; draws (after the scene) only when ``cfg.preference.random``."""
+        pr = self.cfg.preference
+        if not pr.random:
+            return
+        b, dev, f, g = self.batch_size[0], self.device, self.float_dtype, self._gen
+        u = torch.rand(b, 2, generator=g, device=dev, dtype=f)
+        sd_lo, sd_hi = pr.social_distance_range
+        sp_lo, sp_hi = pr.speed_fraction_range
+        sides = torch.tensor([float(v) for v in pr.sides], dtype=f, device=dev)
+        side = sides[torch.randint(len(sides), (b,), generator=g, device=dev)]
+        new = torch.stack([sd_lo + (sd_hi - sd_lo) * u[:, 0], side, sp_lo + (sp_hi - sp_lo) * u[:, 1]], dim=-1)
+        sel = torch.ones(b, dtype=torch.bool, device=dev) if mask is None else mask.reshape(b).bool()
+        self._preference = torch.where(sel.unsqueeze(-1), new, self._preference)
 
     def _observation(self, event: Tensor, d_min: Tensor) -> dict[str, Tensor]:
         s = self.sim.state
@@ -161,6 +187,7 @@ class CrowdNavEnv(EnvBase):
             # Copies: torchrl's partial reset writes into the returned tensors in place.
             keys.AGENT_MASK: s.mask.clone(),
             keys.AGENT_IS_STATIC: s.is_static.clone(),
+            keys.PREFERENCE: self._preference.clone(),
             keys.EVENT: event,
             keys.D_MIN: d_min,
             keys.STEP_COUNT: s.step_count,

@@ -1,7 +1,7 @@
 """Config -> encoders, actor and critic; the builders ``conf/model/*/*.yaml`` target.
 
-``model_cfg`` is the composed ``cfg.model`` node with sub-nodes ``encoder`` (star | mlp), ``actor``
-(gaussian) and ``critic`` (value). Each YAML's ``_target_`` is a builder below that takes the YAML
+``model_cfg`` is the composed ``cfg.model`` node with sub-nodes ``encoder`` (star | mlp), ``ph``
+(none | port_hamiltonian), ``actor`` (gaussian | diffusion) and ``critic`` (value). Each YAML's ``_target_`` is a builder below that takes the YAML
 fields plus runtime sizes/objects as keyword arguments::
 
     actor = make_actor(cfg.model, env)    # ProbabilisticActor: obs -> action, action_log_prob
@@ -27,15 +27,24 @@ from torchrl.modules import ProbabilisticActor, ValueOperator
 from navidiff import keys
 from navidiff.models.encoder import MLPEncoder, SpatialTemporalEncoder
 from navidiff.models.heads import ACTIVATIONS, BoxTanhNormal, GaussianHead, ValueNet
+from navidiff.models.port_hamiltonian import PortHamiltonianLayer
+from navidiff.models.condition import ConditionEncoder
+from navidiff.models.diffusion import LeapfrogHead
+from navidiff.models.mixture import UniformTanhMixture
+from navidiff.models.stages import AnchoredGaussianHead, LeapfrogStage, PortHamiltonianStage, ScaleHead
 
 __all__ = [
     "build",
     "encoder_in_keys",
     "make_actor",
     "make_critic",
+    "make_diffusion_actor",
+    "make_eps_aux_loss",
     "make_encoder",
     "make_gaussian_actor",
     "make_mlp_encoder",
+    "make_no_ph",
+    "make_port_hamiltonian",
     "make_star_encoder",
     "make_value_critic",
     "observation_sizes",
@@ -147,6 +156,7 @@ def make_gaussian_actor(
     min_scale: float = 0.01,
     loc_bound: float = 3.0,
     default_interaction_type: str = "deterministic",
+    ph: TensorDictModule | None = None,
 ) -> ProbabilisticActor:
     """TanhNormal policy in the action box (``model/actor=gaussian``).
 
@@ -162,19 +172,23 @@ def make_gaussian_actor(
         loc_bound: bound of the pre-tanh location. default_interaction_type: value outside any
             ``set_exploration_type`` block (``deterministic`` = ``mode`` = the squashed median;
             collectors set ``random``).
+        ph: the port-Hamiltonian stage (`make_port_hamiltonian`) or None; with it the chain is
+            encoder -> PH -> `AnchoredGaussianHead` (``robot_feat``, ``ph_action`` -> ``loc``, ``scale``).
     """
-    if str(default_interaction_type).lower() not in {t.value for t in InteractionType}:
-        raise ValueError(f"actor.default_interaction_type={default_interaction_type!r}: allowed: "
-                         f"{sorted(t.value for t in InteractionType)}")
+    interaction = _interaction(default_interaction_type)
     if activation not in ACTIVATIONS:
         raise ValueError(f"actor.activation={activation!r}: allowed: {sorted(ACTIVATIONS)}")
     low, high = _box(action_spec)
     enc = TensorDictModule(encoder, in_keys=encoder_in_keys(history), out_keys=[keys.AGENT_FEAT, keys.ROBOT_FEAT])
-    head = GaussianHead(encoder.d_model, low.numel(), tuple(hidden), activation, state_dependent_scale,
-                        init_scale, min_scale, loc_bound)
-    params = TensorDictModule(head, in_keys=[keys.ROBOT_FEAT], out_keys=[keys.LOC, keys.SCALE])
+    head_args = (encoder.d_model, low.numel(), tuple(hidden), activation, state_dependent_scale, init_scale,
+                 min_scale, loc_bound)
+    if ph is None:
+        stages = [enc, TensorDictModule(GaussianHead(*head_args), in_keys=[keys.ROBOT_FEAT], out_keys=[keys.LOC, keys.SCALE])]
+    else:
+        head = AnchoredGaussianHead(low, high, *head_args)
+        stages = [enc, ph, TensorDictModule(head, in_keys=[keys.ROBOT_FEAT, keys.PH_ACTION], out_keys=[keys.LOC, keys.SCALE])]
     return ProbabilisticActor(
-        TensorDictSequential(enc, params),
+        TensorDictSequential(*stages),
         in_keys=[keys.LOC, keys.SCALE],
         out_keys=[keys.ACTION],
         spec=Bounded(low=low, high=high, shape=low.shape, dtype=low.dtype, device=low.device),
@@ -182,8 +196,128 @@ def make_gaussian_actor(
         distribution_kwargs={"low": low, "high": high},
         return_log_prob=True,
         log_prob_key=keys.ACTION_LOG_PROB,
-        default_interaction_type=InteractionType(str(default_interaction_type).lower()),
+        default_interaction_type=interaction,
     )
+
+
+def _interaction(value: str) -> InteractionType:
+    if str(value).lower() not in {t.value for t in InteractionType}:
+        raise ValueError(f"actor.default_interaction_type={value!r}: allowed: "
+                         f"{sorted(t.value for t in InteractionType)}")
+    return InteractionType(str(value).lower())
+
+
+def make_diffusion_actor(
+    *,
+    encoder: nn.Module,
+    history: int,
+    action_spec: TensorSpec,
+    agent_dim: int,
+    ph: TensorDictModule | None = None,
+    candidates: int = 20,
+    steps: int = 100,
+    beta_start: float = 1e-4,
+    beta_end: float = 5e-2,
+    leap: int = 5,
+    hidden: int = 256,
+    time_embed: int = 16,
+    noise_scale: float = 0.0,
+    cond_width: int = 16,
+    scale_hidden: Sequence[int] = (64,),
+    init_scale: float = 0.5,
+    min_scale: float = 0.01,
+    eps_loss_coeff: float = 1.0,
+    default_interaction_type: str = "deterministic",
+) -> ProbabilisticActor:
+    """Leapfrog diffusion actor (``model/actor=diffusion``; NaviSTAR+Diff, and NaviDIFF with ``ph``).
+
+    Chain: encoder -> ``agent_feat``, ``robot_feat``; `ConditionEncoder` (``preference``, agents of
+    the newest frame) -> ``cond`` = I_C; [PH stage -> ``ph_action`` ...]; `LeapfrogStage` ->
+    ``cand_actions`` (*b, K, 2), ``led_mu``, ``led_logvar``; `ScaleHead` -> ``scale`` (*b, 2);
+    `UniformTanhMixture` over the K candidates in the action box -> ``action``, ``action_log_prob``.
+    The deterministic action is the medoid candidate.
+    """
+    interaction = _interaction(default_interaction_type)
+    low, high = _box(action_spec)
+    obs = encoder_in_keys(history)
+    enc = TensorDictModule(encoder, in_keys=obs, out_keys=[keys.AGENT_FEAT, keys.ROBOT_FEAT])
+    cond_net = ConditionEncoder(agent_dim, history, width=cond_width)
+    cond = TensorDictModule(cond_net, in_keys=[keys.PREFERENCE, *obs[1:]], out_keys=[keys.COND])
+    head = LeapfrogHead(encoder.d_model, cond_net.out_dim, low.numel(), candidates, steps, beta_start, beta_end,
+                        leap, hidden, time_embed, noise_scale, anchored=ph is not None)
+    led_in = [keys.ROBOT_FEAT, keys.COND] + ([keys.PH_ACTION] if ph is not None else [])
+    led = TensorDictModule(LeapfrogStage(head, low, high, eps_loss_coeff), in_keys=led_in,
+                           out_keys=[keys.CAND_ACTIONS, keys.LED_MU, keys.LED_LOGVAR])
+    scale = TensorDictModule(ScaleHead(encoder.d_model, low.numel(), tuple(scale_hidden), init_scale, min_scale),
+                             in_keys=[keys.ROBOT_FEAT], out_keys=[keys.SCALE])
+    stages = [enc, cond] + ([ph] if ph is not None else []) + [led, scale]
+    return ProbabilisticActor(
+        TensorDictSequential(*stages),
+        in_keys={"loc": keys.CAND_ACTIONS, "scale": keys.SCALE},
+        out_keys=[keys.ACTION],
+        spec=Bounded(low=low, high=high, shape=low.shape, dtype=low.dtype, device=low.device),
+        distribution_class=UniformTanhMixture,
+        distribution_kwargs={"low": low, "high": high},
+        return_log_prob=True,
+        log_prob_key=keys.ACTION_LOG_PROB,
+        default_interaction_type=interaction,
+    )
+
+
+def make_eps_aux_loss(actor: nn.Module) -> Any:
+    """``td -> scalar`` auxiliary loss of a diffusion actor (None for other actors, or coefficient 0).
+
+    Recomputes ``robot_feat`` and ``cond`` of the minibatch without gradient (the auxiliary loss
+    trains the denoiser only; the RL loss trains everything end to end) and returns
+    `LeapfrogStage.aux_loss` on the stored ``action``.
+    """
+    stage = next((m for m in actor.modules() if isinstance(m, LeapfrogStage)), None)
+    if stage is None or stage.eps_loss_coeff == 0:
+        return None
+    wanted = {keys.ROBOT_FEAT, keys.COND}
+    feats = [m for m in actor.modules() if isinstance(m, TensorDictModule) and not isinstance(m, TensorDictSequential)
+             and wanted & set(m.out_keys)]
+    features = TensorDictSequential(*feats)
+
+    def aux(td: Any) -> torch.Tensor:
+        with torch.no_grad():
+            out = features(td.select(*features.in_keys, strict=False).clone(False))
+        return stage.aux_loss(td.get(keys.ACTION), out.get(keys.ROBOT_FEAT), out.get(keys.COND))
+
+    return aux
+
+
+def make_no_ph(**_runtime: Any) -> None:
+    """``model/ph=none``: no port-Hamiltonian stage (the identity: nothing is inserted)."""
+    return None
+
+
+def make_port_hamiltonian(
+    *,
+    feat_dim: int,
+    history: int,
+    time_step: float,
+    kinematics: str,
+    hidden: int = 64,
+    barrier_length: float = 0.3,
+    force_scale: float = 10.0,
+    r0: float = 0.0,
+    debug: bool = False,
+) -> TensorDictModule:
+    """`PortHamiltonianStage` as a TensorDictModule (``model/ph=port_hamiltonian``).
+
+    in_keys: the robot-centric observation (newest frame of the window), ``agent_feat``, ``preference``;
+    out_keys: ``ph_action``, ``ph_force``, ``ph_energy`` (+ ``ph_R``, ``ph_J``, ``ph_grad_H`` when ``debug``).
+    ``time_step`` (the env's) is the zero-order hold T of ``a = v + T u``; the layer needs a holonomic robot.
+    """
+    if kinematics != "holonomic":
+        raise ValueError(f"model.ph=port_hamiltonian needs env.robot.kinematics='holonomic' (its command is a "
+                         f"velocity v + T u), got {kinematics!r}; use model/ph=none for unicycle robots")
+    layer = PortHamiltonianLayer(feat_dim, hidden, time_step, barrier_length, force_scale, r0, debug)
+    obs = encoder_in_keys(history)
+    out = [keys.PH_ACTION, keys.PH_FORCE, keys.PH_ENERGY] + ([keys.PH_R, keys.PH_J, keys.PH_GRAD_H] if debug else [])
+    return TensorDictModule(PortHamiltonianStage(layer, history), in_keys=[*obs, keys.AGENT_FEAT, keys.PREFERENCE],
+                            out_keys=out)
 
 
 def make_value_critic(
@@ -215,8 +349,33 @@ def make_actor(model_cfg: DictConfig, env: Any) -> ProbabilisticActor:
     """
     sizes = observation_sizes(env)
     encoder = make_encoder(model_cfg.encoder, **sizes)
-    actor = build(model_cfg.actor, encoder=encoder, history=sizes["history"], action_spec=_action_spec(env))
+    env_cfg = _env_cfg(env)
+    ph_node = model_cfg.get("ph") or {"_target_": f"{__name__}.make_no_ph"}
+    ph = build(ph_node, **_accepted(ph_node, feat_dim=encoder.d_model, history=sizes["history"],
+                                    time_step=env_cfg.time_step, kinematics=env_cfg.robot.kinematics))
+    runtime = {"encoder": encoder, "history": sizes["history"], "action_spec": _action_spec(env), "ph": ph,
+               "agent_dim": sizes["agent_dim"]}
+    actor = build(model_cfg.actor, **_accepted(model_cfg.actor, **runtime))
     return _place(actor, env, sizes["history"])
+
+
+def _accepted(node: Any, **runtime: Any) -> dict[str, Any]:
+    """The runtime keyword arguments the node's builder takes (``ph`` must be taken when not None)."""
+    params = inspect.signature(hydra.utils.get_method(node["_target_"])).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return runtime
+    if runtime.get("ph") is not None and "ph" not in params:
+        raise ValueError(f"{node['_target_']}: this actor cannot take a port-Hamiltonian stage; use model/ph=none "
+                         "or an actor with a `ph` argument (gaussian, diffusion)")
+    return {k: v for k, v in runtime.items() if k in params}
+
+
+def _env_cfg(env: Any) -> Any:
+    """The `EnvConfig` behind a (transformed) CrowdNavEnv."""
+    cfg = getattr(getattr(env, "base_env", env), "cfg", None)
+    if cfg is None:
+        raise TypeError("make_actor needs the env (make_env(cfg) / make_train_env(cfg)), not only its specs")
+    return cfg
 
 
 def make_critic(model_cfg: DictConfig, env: Any) -> ValueOperator:

@@ -13,13 +13,8 @@ ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU, "el
 _GAIN = {"tanh": 5.0 / 3.0, "relu": math.sqrt(2.0), "elu": math.sqrt(2.0), "silu": math.sqrt(2.0)}
 
 
-class BoxTanhNormal(TanhNormal):
-    """`TanhNormal` squashed into a box, whose ``mode`` / ``median`` are ``deterministic_sample``.
-
-    tanh and the affine map to ``[low, high]`` are monotone, so ``low + (high - low) (tanh(loc) + 1) / 2``
-    is the exact per-dimension median; torchrl's `TanhNormal.mode` raises instead. With this class
-    ``InteractionType.MODE``, ``MEDIAN`` and ``DETERMINISTIC`` all give that action.
-    """
+class DeterministicModes:
+    """Mixin for distributions whose ``mode`` and ``median`` are their ``deterministic_sample``."""
 
     @property
     def mode(self) -> Tensor:
@@ -28,6 +23,15 @@ class BoxTanhNormal(TanhNormal):
     @property
     def median(self) -> Tensor:
         return self.deterministic_sample
+
+
+class BoxTanhNormal(DeterministicModes, TanhNormal):
+    """`TanhNormal` squashed into a box, whose ``mode`` / ``median`` are ``deterministic_sample``.
+
+    tanh and the affine map to ``[low, high]`` are monotone, so ``low + (high - low) (tanh(loc) + 1) / 2``
+    is the exact per-dimension median; torchrl's `TanhNormal.mode` raises instead. With this class
+    ``InteractionType.MODE``, ``MEDIAN`` and ``DETERMINISTIC`` all give that action.
+    """
 
 
 def make_mlp(in_dim: int, hidden: Sequence[int], out_dim: int, activation: str, out_gain: float) -> nn.Sequential:
@@ -84,11 +88,13 @@ class GaussianHead(nn.Module):
         self.mlp = make_mlp(feat_dim, hidden, out, activation, out_gain=0.01)
         self.raw_scale = None if self.state_dependent_scale else nn.Parameter(torch.zeros(action_dim))
 
-    def forward(self, robot_feat: Tensor) -> tuple[Tensor, Tensor]:
-        """robot_feat (*b, d) -> loc (*b, A), scale (*b, A)."""
+    def forward(self, robot_feat: Tensor, anchor: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """robot_feat (*b, d) [, anchor (*b, A) pre-tanh offset of the location] -> loc (*b, A), scale (*b, A)."""
         out = self.mlp(robot_feat)
         raw_loc = out[..., : self.action_dim]
         raw_scale = out[..., self.action_dim :] if self.raw_scale is None else self.raw_scale.expand_as(raw_loc)
+        if anchor is not None:
+            raw_loc = raw_loc + anchor
         loc = self.loc_bound * torch.tanh(raw_loc / self.loc_bound)
         return loc, self.min_scale + F.softplus(raw_scale + self.scale_bias)
 

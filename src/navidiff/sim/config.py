@@ -64,6 +64,26 @@ class ReplayConfig:
 
 
 @dataclass
+class PreferenceConfig:
+    """Per-episode human preferences of the condition I_C (observation ``keys.PREFERENCE``).
+
+    Each episode draws ``social_distance`` ~ U(range), ``passing_side`` uniformly from ``sides``
+    (-1 left, 0 no preference, +1 right) and ``speed_fraction`` ~ U(range) (fraction of v_pref).
+    Degenerate ranges and a single side draw nothing (the env's random stream is then untouched).
+    """
+
+    social_distance_range: tuple[float, float] = (0.25, 0.25)  # m, preferred robot-human gap
+    sides: tuple[int, ...] = (0,)  # passing side choices: -1 left, 0 none, +1 right
+    speed_fraction_range: tuple[float, float] = (1.0, 1.0)  # fraction of v_pref the person wants
+
+    @property
+    def random(self) -> bool:
+        """True when any field is drawn per episode."""
+        return (self.social_distance_range[0] != self.social_distance_range[1] or len(set(self.sides)) > 1
+                or self.speed_fraction_range[0] != self.speed_fraction_range[1])
+
+
+@dataclass
 class EnvConfig:
     time_step: float = 0.25  # s, zero-order hold of the action
     time_limit: float = 50.0  # s, truncation
@@ -90,6 +110,7 @@ class EnvConfig:
     robot: RobotConfig = field(default_factory=RobotConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     replay: ReplayConfig = field(default_factory=ReplayConfig)  # used by human_policy="replay" only
+    preference: PreferenceConfig = field(default_factory=PreferenceConfig)  # I_C preferences per episode
 
     @property
     def max_steps(self) -> int:
@@ -121,10 +142,12 @@ def _build(cls: type, d: dict, prefix: str) -> Any:
         if key not in fields:
             raise ValueError(f"{prefix}: unknown field {key!r}; allowed fields: {sorted(fields)}")
         sub = {"orca": OrcaConfig, "sf": SocialForceConfig, "robot": RobotConfig, "reward": RewardConfig,
-               "replay": ReplayConfig}
+               "replay": ReplayConfig, "preference": PreferenceConfig}
         if key in sub and cls is EnvConfig:
             value = _build(sub[key], dict(value), prefix=f"{prefix}.{key}")
-        elif key.endswith("_range"):
+        elif key.endswith("_range") and isinstance(value, (list, tuple)):
             value = tuple(float(v) for v in value)
+        elif key == "sides" and isinstance(value, (list, tuple)):
+            value = tuple(value)
         kwargs[key] = value
     return cls(**kwargs)

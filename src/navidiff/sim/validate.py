@@ -166,6 +166,23 @@ def _check_replay(cfg: EnvConfig, c: _Checker) -> None:
         c.fail("robot.visible", True, "must be false with env.human_policy='replay' (recorded humans cannot react)")
 
 
+def _check_preference(cfg: EnvConfig, c: _Checker) -> None:
+    """``env.preference.*``: ranges of the per-episode I_C preferences."""
+    pr = cfg.preference
+    sd = pr.social_distance_range
+    if not (isinstance(sd, (tuple, list)) and len(sd) == 2 and all(
+            not isinstance(v, bool) and isinstance(v, Real) and math.isfinite(v) for v in sd) and 0.0 <= sd[0] <= sd[1]):
+        c.fail("preference.social_distance_range", sd, "must be a pair [lo, hi] of finite numbers with 0 <= lo <= hi")
+    c.positive_range("preference.speed_fraction_range", pr.speed_fraction_range)
+    if (isinstance(pr.speed_fraction_range, (tuple, list)) and len(pr.speed_fraction_range) == 2
+            and isinstance(pr.speed_fraction_range[1], Real) and pr.speed_fraction_range[1] > 1.0):
+        c.fail("preference.speed_fraction_range", pr.speed_fraction_range, "hi must be <= 1 (a fraction of v_pref)")
+    sides = pr.sides
+    if not (isinstance(sides, (tuple, list)) and len(sides) >= 1
+            and all(not isinstance(v, bool) and v in (-1, 0, 1) for v in sides)):
+        c.fail("preference.sides", sides, "must be a non-empty list drawn from -1 (left), 0 (none), 1 (right)")
+
+
 def validate_env_config(cfg: EnvConfig) -> None:
     """Checks every field of `cfg`; raises one ValueError listing all violations.
 
@@ -229,6 +246,7 @@ def validate_env_config(cfg: EnvConfig) -> None:
     c.nonneg("reward.discomfort_scale", w.discomfort_scale)
     c.nonneg("reward.progress_scale", w.progress_scale)
 
+    _check_preference(cfg, c)
     _check_replay(cfg, c)
     # replayed crowds come from the recording, not from the circle / square sampler
     if ok_counts and ok_geom and not c.errors and cfg.human_policy != "replay":

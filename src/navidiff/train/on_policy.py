@@ -36,6 +36,7 @@ from navidiff.envs.action_frame import RobotCentricAction, action_frame_of
 from navidiff.envs.factory import apply_threads, make_env
 from navidiff.eval.evaluate import TEST_SEED_BASE, evaluate, evaluate_setting
 from navidiff.objectives.ppo import check_algo, frames_per_batch, normalize_advantage
+from navidiff.models.factory import make_eps_aux_loss
 from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, load_checkpoint, warm_start
 from navidiff.train.logging import make_logger
 
@@ -94,8 +95,12 @@ def make_collector(env: EnvBase, actor: TensorDictModule, algo: DictConfig, tota
 
 
 def update(batch: TensorDictBase, loss: Any, gae: Any, optim: torch.optim.Optimizer, algo: DictConfig,
-           generator: torch.Generator) -> dict[str, float]:
-    """GAE, batch advantage normalisation, ``epochs x minibatches`` clipped-PPO steps; mean diagnostics."""
+           generator: torch.Generator, aux: Any = None) -> dict[str, float]:
+    """GAE, batch advantage normalisation, ``epochs x minibatches`` clipped-PPO steps; mean diagnostics.
+
+    ``aux`` (``td -> scalar``, e.g. the diffusion actor's epsilon-MSE, `make_eps_aux_loss`) is added
+    to each minibatch's loss as ``loss_eps``.
+    """
     with torch.no_grad():
         gae(batch)
     flat = batch.reshape(-1)
@@ -108,7 +113,10 @@ def update(batch: TensorDictBase, loss: Any, gae: Any, optim: torch.optim.Optimi
     for _ in range(int(algo.epochs)):
         perm = torch.randperm(n, generator=generator)
         for i in range(m):
-            out = loss(flat[perm[i * size:(i + 1) * size]])
+            mb = flat[perm[i * size:(i + 1) * size]]
+            out = loss(mb)
+            if aux is not None:
+                out["loss_eps"] = aux(mb)
             total = sum(v for k, v in out.items() if k.startswith("loss_"))
             optim.zero_grad(set_to_none=True)
             total.backward()
@@ -175,6 +183,7 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
     actor, critic = make_models(cfg, env)
     loss, gae = make_loss(cfg, actor, critic)
     optim = make_optimizer(algo, loss)
+    aux = make_eps_aux_loss(actor)
     sampler = torch.Generator().manual_seed(seed)
     fpb = frames_per_batch(algo)
     n_iter = math.ceil(int(algo.total_frames) / fpb)
@@ -227,7 +236,7 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
             if algo.anneal_lr:
                 for g in optim.param_groups:
                     g["lr"] = float(algo.lr) * (1.0 - state["frames"] / (n_iter * fpb))
-            losses = update(batch, loss, gae, optim, algo, sampler)
+            losses = update(batch, loss, gae, optim, algo, sampler, aux)
             collector.update_policy_weights_()
             t_iter = time.perf_counter() - t_last
             state["iteration"] += 1

@@ -1,0 +1,19 @@
+# Leapfrog diffusion actor (model_design.md sections 4.3 and 5; docs/models.md): the initializer maps
+# (anchor, robot_feat) to mu, log-variance and K candidates at the leap step, `leap` deterministic denoising steps
+# conditioned on robot_feat and I_C refine them, and the policy is a uniform mixture of tanh-Gaussians over the K
+# candidates (exact log-prob, pathwise rsample; deterministic action = medoid candidate). Works with ClipPPOLoss and SACLoss.
+_target_: navidiff.models.factory.make_diffusion_actor  # builder returning the ProbabilisticActor
+candidates: 20  # K (the paper's T): candidate actions = mixture components
+steps: 100  # diffusion steps of the beta schedule
+beta_start: 1.0e-4  # first beta of the linear schedule (LED)
+beta_end: 5.0e-2  # last beta of the linear schedule (LED)
+leap: 5  # kappa: the initializer jumps to step kappa, then kappa deterministic denoising steps
+hidden: 128  # width of the denoiser (epsilon network) layers (design: 256; 128 is ~3x cheaper on CPU, as the encoder defaults are CPU-sized)
+time_embed: 16  # width of the sinusoidal step embedding
+noise_scale: 0.0  # reverse-step noise (LED: 1e-5); 0 keeps the candidates a deterministic function of the state
+cond_width: 16  # width of the per-static-obstacle features pooled into I_C (mean and max)
+scale_hidden: [64]  # hidden widths of the MLP giving the mixture's per-dimension pre-tanh std from robot_feat
+init_scale: 0.5  # pre-tanh std of every component at initialisation
+min_scale: 0.01  # floor of the pre-tanh std
+eps_loss_coeff: 1.0  # weight of the auxiliary epsilon-MSE loss on executed actions (Diffusion-QL / DIPO style); 0 = off
+default_interaction_type: deterministic  # outside set_exploration_type: deterministic (medoid) or random

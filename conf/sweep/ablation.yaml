@@ -1,0 +1,30 @@
+# @package _global_
+# The NaviDIFF ablation (Table I rows NaviSTAR, NaviSTAR+PH, NaviSTAR+Diff, NaviDIFF): the four experiments x seeds,
+# one shared CPU-sized budget so that the rows differ only in their stage choices.
+#   python recipes/train.py -m sweep=ablation                       # 4 experiments x 3 seeds
+#   python recipes/train.py -m sweep=ablation seed=0                # one seed
+#   python recipes/table.py outputs/ablation/*/seed*                # Table I rows (recipes/table.py)
+output_dir: outputs/ablation  # run folders outputs/ablation/<experiment>/seed<seed> (apart from full-budget runs)
+model:  # the same small encoder for all four (the full-size star is ~4x slower per frame on CPU)
+  encoder:  # star encoder of actor and critic
+    d_model: 32  # token width
+    heads: 2  # attention heads
+    ffn: 64  # feed-forward width
+    spatial_layers: 1  # spatial block depth
+    temporal_layers: 1  # temporal block depth
+    fusion_layers: 1  # fusion block depth
+  critic:  # value head
+    hidden: [64, 64]  # value MLP
+algo:  # the shared budget
+  num_envs: 32  # envs per batch: 1600 frames per iteration
+  total_frames: 160000  # frames per run (100 iterations)
+  lr: 1.0e-3  # the demo's learning rate (NaviSTAR's 4e-5 needs millions of frames)
+train:  # loop cadence
+  checkpoint_every: 10  # iterations between checkpoints
+  eval_every: 25  # iterations between validations
+  eval_episodes: 50  # validation episodes
+hydra:  # the sweep itself
+  sweeper:  # basic sweeper: the cartesian product below, one job each
+    params:  # what varies
+      experiment: navistar,navistar_ph,navistar_diff,navidiff  # the four stage choices
+      seed: 0,1,2  # seeds

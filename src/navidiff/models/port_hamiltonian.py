@@ -1,0 +1,261 @@
+"""Port-Hamiltonian layer: crowd state + encoder features -> IDA-PBC robot command (model_design.md 3.5).
+
+Every agent i (row 0 = robot) has a state x_i = (q_i, p_i) in R^4, interleaved as 4i + [qx, qy, px, py];
+unit mass, so p is a velocity. The learned closed loop is x' = (J - R) dH/dx with
+
+* R = (diag(d) + L(s)) kron diag(0, 0, lambda_p, lambda_p): PSD, damps momenta only;
+* J = I_M kron J_can + A kron diag(0, 0, 1, 1): skew, with pairwise exchange on the momentum rows;
+* H = E + U_goal + U_soc + U_res: an explicit function of x, conditioned on a context (encoder features,
+  pair features built from the input positions) that is held fixed when differentiating w.r.t. x.
+
+Because J and R couple agents through the p-rows only and the robot keeps its physical mass, the robot's
+q-rows of the closed loop equal p_0 and the IDA-PBC matching is exact. Passivity holds for this modelled
+closed loop only; real humans follow ORCA / social force, so it is no stability guarantee in the env.
+
+The layer differentiates H with autograd, also when called under ``torch.no_grad()`` (TorchRL collectors):
+it re-enables grad internally and only builds a second-order graph when the caller is in grad mode.
+It cannot run under ``torch.inference_mode()``.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from navidiff.models.heads import inv_softplus, make_mlp
+
+_EPS = 1e-9  # inside smooth norms: finite gradients for coincident (or zeroed padded) agents
+_CLIP_EPS = 1e-12
+
+
+def smooth_norm(v: Tensor, eps: float = _EPS) -> Tensor:
+    """sqrt(|v|^2 + eps) over the last dim: differentiable at v = 0."""
+    return torch.sqrt(v.pow(2).sum(-1) + eps)
+
+
+def clip_norm(a: Tensor, limit: Tensor) -> Tensor:
+    """a (B, 2) scaled down to norm ``limit`` (B,) where longer; identity (and smooth) elsewhere."""
+    scale = torch.clamp(limit / smooth_norm(a, _CLIP_EPS), max=1.0)
+    return a * scale.unsqueeze(-1)
+
+
+def kron_blocks(a: Tensor, b: Tensor) -> Tensor:
+    """Batched Kronecker product: a (B, M, M), b (k, k) -> (B, kM, kM), entry [ki + r, kj + c] = a_ij b_rc."""
+    bsz, m, k = a.shape[0], a.shape[-1], b.shape[-1]
+    return (a[:, :, None, :, None] * b[None, None, :, None, :]).reshape(bsz, k * m, k * m)
+
+
+class PHContext(NamedTuple):
+    """Everything H, R and J need besides x: per-sample tensors, held fixed w.r.t. x (not w.r.t. theta)."""
+
+    mask: Tensor  # (B, M) bool, robot row True
+    s: Tensor  # (B, M, M) pair damping weights: symmetric, >= 0, zero diagonal and padded rows/cols
+    d: Tensor  # (B, M) self damping >= 0, zero on padded agents
+    A: Tensor  # (B, M, M) skew momentum coupling, zero on padded rows/cols
+    lambda_p: Tensor  # () momentum damping scale softplus(theta)
+    mu: Tensor  # (B, M) kinetic weights: mu_0 = 1 (physical robot mass), zero on padded agents
+    k_g: Tensor  # (B,) goal stiffness
+    w: Tensor  # (B, M) social weights robot -> n; w_0 = 0 and zero on padded agents
+    rho: Tensor  # (B, M) radii (padded -> 0)
+    delta: Tensor  # (B,) preferred social distance
+    goal: Tensor  # (B, 2)
+    h0: Tensor  # (B, d) robot feature, input of U_res
+
+
+class PortHamiltonianLayer(nn.Module):
+    """(q, p (B, M, 2), radius, mask (B, M), feat (B, M, d), goal (B, 2), v_max, social_distance (B,))
+    -> {"action": (B, 2), "force": (B, 2), "energy": (B,)} (+ "R", "J": (B, 4M, 4M), "grad_H": (B, M, 4)
+    when ``debug``).
+
+    ``force`` u = [(J - R) dH/dx]_{robot p-rows} + r0 p_0 (IDA-PBC with G = [0; I2] on a double integrator
+    with drag r0), ``action`` = clip_norm(p_0 + time_step u, v_max), ``energy`` = H(x).
+    Padded slots (mask False) may hold any values, NaN included: they are replaced before any use.
+
+    Initialisation (last layers of f_J, f_w and U_res are zero, the per-agent heads have output gain 0.01,
+    so the values below hold up to about 1 %): lambda_p = 1, self damping d_i = 1 / time_step (4 /s),
+    k_g = 1.25 m/s / time_step (5 m/s^2), pair damping s_ij = 0.02, human kinetic weights mu_n = 1,
+    social weights w = 0.2 force_scale (2 m/s^2), U_res constant. Far from the goal the goal force is
+    ~k_g, and damping 1 / time_step makes one step dead-beat: p_0 + T (k_g e - p_0 / T) = 1.25 m/s e for any
+    current velocity, so after the clip an idle robot and one already at v_max (<= 1.25 m/s) both command
+    v_max towards the goal.
+    """
+
+    INIT_SPEED = 1.25  # m/s reached in one step far from the goal at init (>= CrowdNav v_pref = 1)
+    INIT_PAIR_DAMPING = 0.02
+    INIT_SOCIAL_WEIGHT = 0.2  # fraction of force_scale
+
+    def __init__(
+        self,
+        feat_dim: int,
+        hidden: int = 64,
+        time_step: float = 0.25,
+        barrier_length: float = 0.3,
+        force_scale: float = 10.0,
+        r0: float = 0.0,
+        debug: bool = False,
+    ) -> None:
+        super().__init__()
+        for name, value in (("feat_dim", feat_dim), ("hidden", hidden)):
+            if isinstance(value, bool) or int(value) != value or value < 1:
+                raise ValueError(f"PortHamiltonianLayer.{name}={value!r}: must be a positive integer")
+        positive = {"time_step": time_step, "barrier_length": barrier_length, "force_scale": force_scale}
+        for name, value in positive.items():
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"PortHamiltonianLayer.{name}={value!r}: must be a finite number > 0")
+        if not (math.isfinite(r0) and r0 >= 0):
+            raise ValueError(f"PortHamiltonianLayer.r0={r0!r}: must be a finite number >= 0 (open-loop drag)")
+        self.feat_dim, self.hidden = int(feat_dim), int(hidden)
+        self.time_step, self.barrier_length = float(time_step), float(barrier_length)
+        self.force_scale, self.r0, self.debug = float(force_scale), float(r0), bool(debug)
+        fd, hd = self.feat_dim, self.hidden
+        self.pair_net = make_mlp(2 * fd + 3, [hd], hd, "silu", out_gain=1.0)  # F_ij
+        self.f_R = make_mlp(hd, [hd, hd], 1, "silu", out_gain=0.01)  # s_ij from F_ij + F_ji
+        self.f_J = make_mlp(hd, [hd, hd], 1, "silu", out_gain=0.0)  # g(F_ij), A = g - g^T
+        self.f_w = make_mlp(hd, [hd, hd], 1, "silu", out_gain=0.0)  # social weight from F_0n
+        self.agent_head = make_mlp(fd, [hd], 3, "silu", out_gain=0.01)  # h_i -> raw [d_i, mu_i, k_g]
+        self.res_net = make_mlp(fd + 2, [hd, hd], 1, "silu", out_gain=0.0)  # U_res([h_0, q_0 - g])
+        self.theta = nn.Parameter(torch.tensor(inv_softplus(1.0)))
+        k_g0 = self.INIT_SPEED / self.time_step
+        with torch.no_grad():
+            self.f_R[-1].bias.fill_(inv_softplus(self.INIT_PAIR_DAMPING))
+            self.f_w[-1].bias.fill_(inv_softplus(self.INIT_SOCIAL_WEIGHT))
+            biases = [inv_softplus(1.0 / self.time_step), inv_softplus(1.0), inv_softplus(k_g0 / self.force_scale)]
+            self.agent_head[-1].bias.copy_(torch.tensor(biases))
+        j_can = torch.tensor([[0.0, 0, 1, 0], [0, 0, 0, 1], [-1, 0, 0, 0], [0, -1, 0, 0]])
+        self.register_buffer("_j_can", j_can, persistent=False)
+        self.register_buffer("_p_p", torch.diag(torch.tensor([0.0, 0, 1, 1])), persistent=False)
+
+    @property
+    def lambda_p(self) -> Tensor:
+        """Momentum damping scale softplus(theta) >= 0."""
+        return F.softplus(self.theta)
+
+    def context(
+        self, q: Tensor, radius: Tensor, mask: Tensor, feat: Tensor, goal: Tensor, social_distance: Tensor
+    ) -> PHContext:
+        """x-independent pieces (B, ...) of H, R and J from the input positions, features and goal.
+
+        Pair features F_ij = pair_net([h_i, h_j, q_j - q_i, |q_j - q_i|]) use these positions as
+        conditioning; `hamiltonian` never differentiates through them.
+        """
+        mask = mask.bool().clone()
+        mask[:, 0] = True
+        m = mask.shape[1]
+        q = torch.where(mask.unsqueeze(-1), q, torch.zeros_like(q))
+        h = torch.where(mask.unsqueeze(-1), feat, torch.zeros_like(feat))
+        rho = torch.where(mask, radius, torch.zeros_like(radius))
+        eye = torch.eye(m, dtype=torch.bool, device=q.device)
+        pair_mask = (mask.unsqueeze(-1) & mask.unsqueeze(-2) & ~eye).to(q.dtype)  # (B, M, M)
+        dq = q.unsqueeze(-3) - q.unsqueeze(-2)  # [b, i, j] = q_j - q_i
+        h_i, h_j = h.unsqueeze(2).expand(-1, -1, m, -1), h.unsqueeze(1).expand(-1, m, -1, -1)
+        pair_in = torch.cat([h_i, h_j, dq, smooth_norm(dq).unsqueeze(-1)], dim=-1)
+        feats = self.pair_net(pair_in)  # (B, M, M, hidden)
+        s = F.softplus(self.f_R(feats + feats.transpose(1, 2)).squeeze(-1)) * pair_mask
+        s = 0.5 * (s + s.transpose(1, 2))  # exact symmetry whatever the matmul blocking
+        g = self.f_J(feats).squeeze(-1)
+        a = (g - g.transpose(1, 2)) * pair_mask
+        w = self.force_scale * F.softplus(self.f_w(feats[:, 0]).squeeze(-1)) * pair_mask[:, 0]
+        raw = self.agent_head(h)  # (B, M, 3)
+        maskf = mask.to(q.dtype)
+        d = F.softplus(raw[..., 0]) * maskf
+        is_robot = torch.zeros_like(mask)
+        is_robot[:, 0] = True
+        mu = torch.where(is_robot, torch.ones_like(maskf), F.softplus(raw[..., 1])) * maskf
+        k_g = self.force_scale * F.softplus(raw[:, 0, 2])
+        return PHContext(mask, s, d, a, self.lambda_p, mu, k_g, w, rho, social_distance, goal, h[:, 0])
+
+    def hamiltonian(self, q: Tensor, p: Tensor, ctx: PHContext) -> Tensor:
+        """q, p (B, M, 2) -> H (B,), with the context fixed; padded agents' q, p are ignored."""
+        keep = ctx.mask.unsqueeze(-1)
+        q = torch.where(keep, q, torch.zeros_like(q))
+        p = torch.where(keep, p, torch.zeros_like(p))
+        kinetic = 0.5 * (ctx.mu * p.pow(2).sum(-1)).sum(-1)
+        e_goal = q[:, 0] - ctx.goal
+        u_goal = ctx.k_g * (torch.sqrt(e_goal.pow(2).sum(-1) + 1.0) - 1.0)
+        ell = self.barrier_length
+        gap = smooth_norm(q - q[:, :1]) - ctx.rho[:, :1] - ctx.rho - ctx.delta.unsqueeze(-1)
+        u_soc = (ctx.w * ell * F.softplus(-gap / ell)).sum(-1)
+        u_res = F.softplus(self.res_net(torch.cat([ctx.h0, e_goal], dim=-1)).squeeze(-1))
+        return kinetic + u_goal + u_soc + u_res
+
+    def energy_and_grad(self, q: Tensor, p: Tensor, ctx: PHContext) -> tuple[Tensor, Tensor]:
+        """q, p (B, M, 2) -> H (B,), dH/dx (B, M, 4) ordered [dq, dp], context fixed.
+
+        The gradient is taken w.r.t. a fresh node x = [q, p]: autograd.grad then follows only the explicit
+        paths through x, never those through the context, yet (unlike a detached copy) keeps x connected
+        to the caller's q, p, so the action stays differentiable w.r.t. its inputs. The second-order graph
+        (theta gets gradients through dH/dx) is built only when the caller is in grad mode.
+        """
+        if torch.is_inference_mode_enabled():
+            raise RuntimeError(
+                "PortHamiltonianLayer needs autograd to compute dH/dx and cannot run under "
+                "torch.inference_mode(); use torch.no_grad() instead"
+            )
+        outer = torch.is_grad_enabled()
+        with torch.enable_grad():
+            x = torch.cat([q, p], dim=-1)
+            if not x.requires_grad:
+                x.requires_grad_()
+            energy = self.hamiltonian(x[..., :2], x[..., 2:], ctx)
+            (grad,) = torch.autograd.grad(energy.sum(), x, create_graph=outer)
+        return (energy if outer else energy.detach()), grad
+
+    def flow(self, grad_h: Tensor, ctx: PHContext) -> Tensor:
+        """dH/dx (B, M, 4) -> (J - R) dH/dx (B, M, 4), without building the 4M x 4M matrices."""
+        g_q, g_p = grad_h[..., :2], grad_h[..., 2:]
+        damped = (ctx.d + ctx.s.sum(-1)).unsqueeze(-1) * g_p - ctx.s @ g_p  # (diag(d) + L(s)) dH/dp
+        p_rows = -g_q + ctx.A @ g_p - ctx.lambda_p * damped
+        return torch.cat([g_p, p_rows], dim=-1)
+
+    def closed_loop(self, q: Tensor, p: Tensor, ctx: PHContext) -> Tensor:
+        """q, p (B, M, 2) -> x' = (J - R) dH/dx (B, M, 4) for every agent, context fixed."""
+        return self.flow(self.energy_and_grad(q, p, ctx)[1], ctx)
+
+    def matrices(self, ctx: PHContext) -> tuple[Tensor, Tensor]:
+        """Dense R, J (B, 4M, 4M) in the interleaved per-agent order (tests and logging only)."""
+        lam = torch.diag(torch.stack([torch.zeros_like(ctx.lambda_p)] * 2 + [ctx.lambda_p] * 2))
+        laplacian = torch.diag_embed(ctx.d + ctx.s.sum(-1)) - ctx.s
+        eye = torch.eye(ctx.s.shape[-1], dtype=ctx.s.dtype, device=ctx.s.device).expand_as(ctx.s)
+        j_can, p_p = self._j_can.to(ctx.s.dtype), self._p_p.to(ctx.s.dtype)
+        return kron_blocks(laplacian, lam), kron_blocks(eye, j_can) + kron_blocks(ctx.A, p_p)
+
+    def forward(
+        self,
+        q: Tensor,
+        p: Tensor,
+        radius: Tensor,
+        mask: Tensor,
+        feat: Tensor,
+        goal: Tensor,
+        v_max: Tensor,
+        social_distance: Tensor,
+    ) -> dict[str, Tensor]:
+        """See the class docstring for shapes; returns the dict of action, force, energy (+ debug)."""
+        _check_shapes(q, p, radius, mask, feat, goal, v_max, social_distance, self.feat_dim)
+        ctx = self.context(q, radius, mask, feat, goal, social_distance)
+        energy, grad_h = self.energy_and_grad(q, p, ctx)
+        force = self.flow(grad_h, ctx)[:, 0, 2:] + self.r0 * p[:, 0]
+        out = {"action": clip_norm(p[:, 0] + self.time_step * force, v_max), "force": force, "energy": energy}
+        if self.debug:
+            out["R"], out["J"] = self.matrices(ctx)
+            out["grad_H"] = grad_h
+        return out
+
+
+def _check_shapes(
+    q: Tensor, p: Tensor, radius: Tensor, mask: Tensor, feat: Tensor, goal: Tensor, v_max: Tensor,
+    social_distance: Tensor, feat_dim: int,
+) -> None:
+    if q.dim() != 3 or q.shape[-1] != 2:
+        raise ValueError(f"PortHamiltonianLayer: q must be (B, M, 2), got {tuple(q.shape)}")
+    b, m = q.shape[:2]
+    expected = {
+        "p": (p, (b, m, 2)), "radius": (radius, (b, m)), "mask": (mask, (b, m)), "feat": (feat, (b, m, feat_dim)),
+        "goal": (goal, (b, 2)), "v_max": (v_max, (b,)), "social_distance": (social_distance, (b,)),
+    }
+    for name, (t, shape) in expected.items():
+        if tuple(t.shape) != shape:
+            raise ValueError(f"PortHamiltonianLayer: {name} must have shape {shape}, got {tuple(t.shape)}")

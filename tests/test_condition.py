@@ -1,0 +1,56 @@
+"""The condition I_C: preference passthrough, pooled static-obstacle features, invariances."""
+from __future__ import annotations
+
+import pytest
+import torch
+
+from navidiff.models.condition import ConditionEncoder
+
+
+def _inputs(b: int = 5, t: int = 3, n: int = 6, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    pref = torch.rand(b, 3, generator=g, dtype=torch.float64)
+    agents = torch.randn(b, t, n, 7, generator=g, dtype=torch.float64)
+    mask = torch.ones(b, t, n, dtype=torch.bool)
+    mask[:, :, -1] = False  # one padded slot
+    static = torch.zeros(b, t, n, dtype=torch.bool)
+    static[:, :, 1:3] = True  # two static obstacles
+    static[0] = False  # env 0 has none
+    return pref, agents, mask, static
+
+
+def test_condition_layout_and_hand_pooled_values() -> None:
+    torch.manual_seed(0)
+    enc = ConditionEncoder(7, history=3, width=4).double()
+    pref, agents, mask, static = _inputs()
+    cond = enc(pref, agents, mask, static)
+    assert cond.shape == (5, 3 + 8) and enc.out_dim == 11
+    assert torch.equal(cond[:, :3], pref)
+    assert torch.equal(cond[0, 3:], torch.zeros(8))  # no static obstacle: both pools are 0
+    phi = enc.phi(agents[:, -1, 1:3])  # (B, 2, width): the obstacles of the newest frame
+    torch.testing.assert_close(cond[1:, 3:7], phi[1:].mean(1))
+    torch.testing.assert_close(cond[1:, 7:], phi[1:].amax(1))
+
+
+def test_condition_reads_only_the_newest_frame_and_ignores_padding_and_order() -> None:
+    torch.manual_seed(0)
+    enc = ConditionEncoder(7, history=3, width=4).double()
+    pref, agents, mask, static = _inputs()
+    ref = enc(pref, agents, mask, static)
+    older = agents.clone()
+    older[:, :-1] = 1e3
+    garbage = agents.clone()
+    garbage[:, :, -1] = -7e2  # the padded slot
+    perm = torch.tensor([0, 2, 1, 5, 4, 3])
+    moved = enc(pref, agents[:, :, perm], mask[:, :, perm], static[:, :, perm])
+    for out in (enc(pref, older, mask, static), enc(pref, garbage, mask, static), moved):
+        torch.testing.assert_close(out, ref)
+    flat = ConditionEncoder(7, history=0, width=4).double()
+    flat.load_state_dict(enc.state_dict())
+    torch.testing.assert_close(flat(pref, agents[:, -1], mask[:, -1], static[:, -1]), ref)
+
+
+@pytest.mark.parametrize("field", ["width", "hidden"])
+def test_condition_bad_sizes_name_the_field(field: str) -> None:
+    with pytest.raises(ValueError, match=f"condition.{field}=0"):
+        ConditionEncoder(7, history=0, **{field: 0})
