@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 # torch is pinned in the same pip call as everything else so that no install can pull a CUDA build.
 PINS    := torch==2.13.0
 
-.PHONY: venv test demo bench clean
+.PHONY: venv test demo bench clean browser-deps
 
 venv: $(STAMP)
 
@@ -25,6 +25,10 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	$(VPY) recipes/bench_env.py --batch 1 64 1024 4096 --humans 5 10 15 --human-policy orca sf --threads 1 --steps 100 --device cpu
+
+# Debian's Chromium + chromedriver for the labelling page's browser test (it skips without them, fails in CI).
+browser-deps:
+	command -v chromedriver >/dev/null || (apt-get update && apt-get install -y --no-install-recommends chromium chromium-driver)
 
 clean:
 	rm -rf $(VENV) outputs

@@ -1,9 +1,11 @@
-"""Train a planner with PPO on the batched crowd env, then evaluate it on the test protocol.
+"""Train a planner (PPO; SAC; PPO then RLHF + SAC) on the batched crowd env, then evaluate it on the test protocol.
 
     python recipes/train.py experiment=navistar                 # NaviSTAR baseline, outputs/navistar/seed0
     python recipes/train.py experiment=demo                     # a few minutes on CPU, then the report
     python recipes/train.py experiment=navistar seed=1 logger=wandb
     python recipes/train.py --multirun experiment=navistar seed=0,1,2
+    python recipes/train.py experiment=navidiff                 # PPO pre-training, then RLHF + SAC
+    python recipes/train.py -m sweep=ablation                   # NaviSTAR / +PH / +Diff / NaviDIFF x seeds
 
 The run folder is ``run_dir`` (default ``outputs/<experiment_name>/seed<seed>``): it depends on
 the command only, so rerunning a killed command resumes from its last checkpoint. It holds
@@ -20,14 +22,16 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from navidiff.train.on_policy import run_ppo
+from navidiff.train.pipeline import run_training
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 
 
 @hydra.main(version_base=None, config_path=CONF, config_name="config")
 def main(cfg: DictConfig) -> None:
-    result = run_ppo(cfg)
+    result = run_training(cfg)
+    if len(result.get("stages", [])) > 1 and (Path(result["stages"][0]["run_dir"]) / "table.md").exists():
+        print("pre-training stage:\n" + (Path(result["stages"][0]["run_dir"]) / "table.md").read_text())
     run_dir = Path(result["run_dir"])
     last = result["last"]
     if result["resumed_from"] and result["resumed_from"] >= result["iterations"]:

@@ -41,7 +41,8 @@ def test_every_option_composes_and_validates(env: str, reward: str) -> None:
     for name, cls in SUB.items():
         assert set(node[name]) == {f.name for f in dataclasses.fields(cls)}, name
     env_cfg = EnvConfig.from_dict(node).validate()
-    assert env_cfg.reward.name == reward
+    # reward=preference keeps NaviSTAR's env reward and adds the teachers' preference terms at the root
+    assert env_cfg.reward.name == ("navistar" if reward == "preference" else reward)
     assert to_env_config(cfg) == env_cfg
 
 
@@ -58,7 +59,11 @@ def test_every_yaml_line_is_commented() -> None:
 
 def test_reward_files_target_env_reward() -> None:
     for path in (CONF / "reward").glob("*.yaml"):
-        assert path.read_text().splitlines()[0] == "# @package env.reward", path
+        header = "# @package _global_" if path.stem == "preference" else "# @package env.reward"
+        assert path.read_text().splitlines()[0] == header, path
+    cfg = _compose(["reward=preference"])
+    assert cfg.env.reward == _compose(["reward=navistar"]).env.reward
+    assert set(cfg.preference_reward) == {"w_dist", "w_speed", "w_side", "side_radius"}
 
 
 def test_root_fields_and_hydra_settings() -> None:

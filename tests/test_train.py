@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -30,7 +31,7 @@ from conftest import REPO_ROOT
 
 CONF = REPO_ROOT / "conf"
 GROUPS = {g: sorted(p.stem for p in (CONF / g).glob("*.yaml")) for g in ("algo", "logger", "experiment", "model/ph", "sweep")}
-SMALL = ["env=tiny", "env.num_humans=3", "algo.num_envs=4", "algo.rollout_steps=5", "threads=1"]
+SMALL = ["env=tiny", "env.num_humans=3", "algo.num_envs=4", "++algo.rollout_steps=5", "threads=1"]
 FRAME_KEYS = (keys.ROBOT_RC, keys.AGENTS_RC, keys.AGENT_MASK, keys.AGENT_IS_STATIC)
 
 
@@ -40,7 +41,7 @@ def _compose(overrides: list[str]):
 
 
 def test_groups_are_complete() -> None:
-    assert GROUPS == {"algo": ["ppo"], "logger": ["csv", "none", "wandb"], "model/ph": ["none", "port_hamiltonian"],
+    assert GROUPS == {"algo": ["ppo", "rlhf", "sac"], "logger": ["csv", "none", "wandb"], "model/ph": ["none", "port_hamiltonian"],
                       "sweep": ["ablation"],
                       "experiment": ["demo", "navidiff", "navistar", "navistar_diff", "navistar_ph"]}
 
@@ -60,6 +61,9 @@ def test_every_option_composes_and_instantiates(option, tmp_path, monkeypatch) -
     torch.manual_seed(0)
     env = make_train_env(cfg)
     actor, critic = make_models(cfg, env)
+    if cfg.algo.name != "ppo":  # SAC / RLHF: one off-policy update on a collected batch
+        _sac_step(cfg, env, actor)
+        return
     loss, gae = make_loss(cfg, actor, critic)
     optim = make_optimizer(cfg.algo, loss)
     collector = make_collector(env, actor, cfg.algo, frames_per_batch(cfg.algo))
@@ -75,6 +79,30 @@ def test_every_option_composes_and_instantiates(option, tmp_path, monkeypatch) -
     logger.log({"iteration": 1, **stats}, step=1)
     logger.close()
     assert (tmp_path / "train.csv").exists() == bool(cfg.logger.csv)
+
+
+def _sac_step(cfg, env, actor) -> None:
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+    from navidiff.train.off_policy import check_sac, make_qvalue, make_sac_loss, sac_update
+
+    check_sac(cfg.algo)
+    qvalue = make_qvalue(cfg, env)
+    loss, target = make_sac_loss(cfg.algo, actor, qvalue)
+    optims = {"actor": torch.optim.Adam(loss.actor_network_params.values(True, True), lr=1e-3),
+              "qvalue": torch.optim.Adam(loss.qvalue_network_params.values(True, True), lr=1e-3),
+              "alpha": torch.optim.Adam([loss.log_alpha], lr=1e-3)}
+    collector = make_collector(env, actor, cfg.algo, 20)  # SMALL adds rollout_steps 5 to any algo
+    batch = next(iter(collector))
+    collector.shutdown()
+    rb = ReplayBuffer(storage=LazyTensorStorage(100), batch_size=8)
+    rb.extend(batch.reshape(-1))
+    before = loss.log_alpha.detach().clone()
+    stats = sac_update(loss, optims, rb.sample(), True, 10.0)
+    target.step()
+    for k in ("loss_qvalue", "loss_actor", "loss_alpha", "grad_norm_actor", "grad_norm_qvalue"):
+        assert math.isfinite(stats[k]), k
+    assert stats["grad_norm_actor"] > 0 and not torch.equal(before, loss.log_alpha.detach())
 
 
 def test_observation_history_matches_env_transforms() -> None:

@@ -1,10 +1,26 @@
 # @package _global_
-# NaviDIFF (PPO stage): spatial-temporal encoder -> port-Hamiltonian layer -> leapfrog diffusion actor anchored at
-# the PH action, conditioned on I_C. Same env, reward and PPO as experiment=navistar.
-#   python recipes/train.py experiment=navidiff
-defaults:  # experiment=navistar plus both stage swaps
+# NaviDIFF, the full pipeline: spatial-temporal encoder -> port-Hamiltonian layer -> leapfrog diffusion actor anchored
+# at the PH action and conditioned on I_C; PPO pre-training (node `pretrain`, NaviSTAR's PPO values), then RLHF: SAC
+# on a reward model learned from preferences (algo=rlhf, reward=preference). sweep=ablation keeps only the PPO stage.
+#   python recipes/train.py experiment=navidiff      # outputs/navidiff/seed0/{pretrain/, labels.sqlite, policy.pt}
+defaults:  # experiment=navistar plus both stage swaps and the RLHF stage
   - navistar  # conf/experiment/navistar.yaml
+  - /algo@pretrain: ppo  # the PPO pre-training stage (conf/algo/ppo.yaml at node `pretrain`)
   - override /model/ph: port_hamiltonian  # PH stage
   - override /model/actor: diffusion  # diffusion actor
+  - override /algo: rlhf  # SAC on the learned reward after pre-training
+  - override /reward: preference  # teachers' true social reward = NaviSTAR's + preference terms
   - _self_  # fields below override
 experiment_name: navidiff  # run folder outputs/navidiff/seed<seed>, policy name in reports
+pretrain:  # PPO pre-training budget (NaviSTAR's batch shape, as experiment=navistar)
+  num_envs: 64  # envs per batch
+  rollout_steps: 50  # steps per env per iteration
+  total_frames: 2000000  # frames of pre-training
+algo:  # the RLHF + SAC stage (conf/algo/rlhf.yaml; the PPO values above apply to `pretrain` only)
+  num_envs: 32  # envs stepped together by the SAC collector
+  total_frames: 200000  # frames of RLHF + SAC fine-tuning
+env:  # per-episode preferences so that I_C varies and the teachers' preference terms matter
+  preference:  # drawn per episode (conf/env/navistar.yaml documents the fields)
+    social_distance_range: [0.2, 0.6]  # m
+    sides: [-1, 0, 1]  # left, none, right
+    speed_fraction_range: [0.6, 1.0]  # fraction of v_pref

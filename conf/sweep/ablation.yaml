@@ -4,6 +4,10 @@
 #   python recipes/train.py -m sweep=ablation                       # 4 experiments x 3 seeds
 #   python recipes/train.py -m sweep=ablation seed=0                # one seed
 #   python recipes/table.py outputs/ablation/*/seed*                # Table I rows (recipes/table.py)
+defaults:  # the ablation compares the PPO stage of all four
+  - override /algo: ppo  # experiment=navidiff alone runs PPO then RLHF + SAC; here every row stops after PPO
+  - _self_  # fields below
+pretrain: null  # no separate pre-training stage: PPO is the whole run
 output_dir: outputs/ablation  # run folders outputs/ablation/<experiment>/seed<seed> (apart from full-budget runs)
 model:  # the same small encoder for all four (the full-size star is ~4x slower per frame on CPU)
   encoder:  # star encoder of actor and critic
@@ -19,6 +23,11 @@ algo:  # the shared budget
   num_envs: 32  # envs per batch: 1600 frames per iteration
   total_frames: 160000  # frames per run (100 iterations)
   lr: 1.0e-3  # the demo's learning rate (NaviSTAR's 4e-5 needs millions of frames)
+env:  # identical conditions for the four rows: constant preferences (experiment=navidiff alone draws them)
+  preference:  # the defaults of conf/env/navistar.yaml
+    social_distance_range: [0.25, 0.25]  # m
+    sides: [0]  # no passing side
+    speed_fraction_range: [1.0, 1.0]  # full speed
 train:  # loop cadence
   checkpoint_every: 10  # iterations between checkpoints
   eval_every: 25  # iterations between validations

@@ -33,6 +33,7 @@ from navidiff.sim.kinematics import action_bounds
 ROBOT_STATE_DIM = 9
 AGENT_DIM = 5
 PREFERENCE_DIM = 3  # social_distance (m), passing_side (-1 / 0 / +1), speed_fraction
+PREFERENCE_SEED_SALT = 0x5EED_F00D  # the preference generator is seeded with (env seed XOR this)
 
 
 class CrowdNavEnv(EnvBase):
@@ -71,6 +72,7 @@ class CrowdNavEnv(EnvBase):
         self.float_dtype = dtype
         self.sim = CrowdSim(cfg, batch_size, device=device, dtype=dtype)
         self._gen = torch.Generator(device=device)
+        self._pref_gen = torch.Generator(device=device)  # preferences: own stream, scenes stay those of the seed
         self._preference = self._fixed_preference(batch_size)
         self._make_specs()
         self._set_seed(seed)
@@ -121,6 +123,19 @@ class CrowdNavEnv(EnvBase):
             self._gen.seed()
         else:
             self._gen.manual_seed(int(seed))
+        self._pref_gen.manual_seed(int(self._gen.initial_seed()) ^ PREFERENCE_SEED_SALT)
+
+    def get_rng_state(self) -> dict[str, Tensor]:
+        """States of the scene and preference generators (checkpoints)."""
+        return {"scene": self._gen.get_state(), "preference": self._pref_gen.get_state()}
+
+    def set_rng_state(self, state: dict[str, Tensor] | Tensor) -> None:
+        """Restores `get_rng_state` (a bare tensor is the scene generator's state of older checkpoints)."""
+        if isinstance(state, Tensor):
+            self._gen.set_state(state)
+            return
+        self._gen.set_state(state["scene"])
+        self._pref_gen.set_state(state["preference"])
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: object) -> TensorDictBase:
         mask = tensordict.get(keys.RESET, None) if tensordict is not None else None
@@ -152,11 +167,11 @@ class CrowdNavEnv(EnvBase):
         return torch.tensor(lo, dtype=self.float_dtype, device=self.device).expand(b, PREFERENCE_DIM).clone()
 
     def _draw_preference(self, mask: Tensor | None) -> None:
-        """New preferences for the reset envs; draws (after the scene) only when ``cfg.preference.random``."""
+        """New preferences for the reset envs, from their own generator (the scenes do not depend on them)."""
         pr = self.cfg.preference
         if not pr.random:
             return
-        b, dev, f, g = self.batch_size[0], self.device, self.float_dtype, self._gen
+        b, dev, f, g = self.batch_size[0], self.device, self.float_dtype, self._pref_gen
         u = torch.rand(b, 2, generator=g, device=dev, dtype=f)
         sd_lo, sd_hi = pr.social_distance_range
         sp_lo, sp_hi = pr.speed_fraction_range

@@ -200,7 +200,7 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
         critic.load_state_dict(ckpt["critic"])
         optim.load_state_dict(ckpt["optimizer"])
         torch.set_rng_state(ckpt["torch_rng"])
-        env.base_env._gen.set_state(ckpt["env_rng"])
+        env.base_env.set_rng_state(ckpt["env_rng"])
         sampler.set_state(ckpt["sampler_rng"])
         state = {k: ckpt[k] for k in state}
     elif tr.get("init_from"):
@@ -216,7 +216,7 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
         state["logger"] = logger.state()
         atomic_save({**state, "actor": actor.state_dict(), "critic": critic.state_dict(),
                      "optimizer": optim.state_dict(), "torch_rng": torch.get_rng_state(),
-                     "env_rng": env.base_env._gen.get_state(), "sampler_rng": sampler.get_state(),
+                     "env_rng": env.base_env.get_rng_state(), "sampler_rng": sampler.get_state(),
                      "config": config, "version": CHECKPOINT_VERSION}, ckpt_path)
 
     def save_policy(name: str) -> None:

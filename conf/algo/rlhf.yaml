@@ -1,0 +1,23 @@
+# RLHF fine-tuning (model_design.md sections 7-8; docs/training.md): SAC (every field of conf/algo/sac.yaml) on a
+# learned reward; feedback rounds on a PEBBLE schedule label segment pairs (scripted teacher or people through
+# recipes/label.py), retrain the reward ensemble and relabel the whole replay buffer. Run by navidiff.train.rlhf.
+defaults:  # SAC's fields first
+  - sac  # conf/algo/sac.yaml
+  - _self_  # the fields below override / extend it
+name: rlhf  # algorithm name: recipes/train.py dispatches on it
+segment_length: 20  # H, steps per segment (5 s); terminated episodes are padded with flagged absorbing steps
+seed_frames: 3200  # frames collected before the first feedback round (the actor's own PPO behaviour)
+num_interact: 6400  # frames between feedback rounds (PEBBLE num_interact)
+queries_per_round: 100  # labelled pairs per round (PEBBLE reward_batch)
+max_feedback: 600  # total labels; rounds stop after this many (PEBBLE max_feedback)
+query_selection: disagreement  # uniform | disagreement (top ensemble std of P(right better) among candidates)
+candidate_factor: 10  # disagreement: candidates = candidate_factor x queries_per_round (PEBBLE large_batch)
+teacher: oracle  # oracle | mistake | noisy | skip | myopic | equal (B-Pref) | human (labels from the label store)
+label_store: ${run_dir}/labels.sqlite  # SQLite (WAL) file of segments, queries and labels
+human_wait_s: 0.0  # teacher=human: seconds to wait for answers each round (0: use whatever is labelled)
+episode_fifo: 200  # finished episodes kept for segment sampling (PEBBLE keeps 100)
+reward_members: 3  # reward ensemble size (B-Pref de)
+reward_k_nearest: 5  # nearest humans in the reward model's fixed-size features
+reward_epochs: 50  # max epochs per round (B-Pref reward_update 200); early stop on held-out accuracy
+reward_batch: 128  # pairs per reward-model step (B-Pref train_batch_size)
+reward_lr: 3.0e-4  # reward-model Adam learning rate (B-Pref)

@@ -1,0 +1,1 @@
+"""Preference learning (RLHF): segments, label store, scripted teachers, reward model, labelling page."""

@@ -1,0 +1,424 @@
+"""Learned reward for RLHF: B-Pref's ``gen_net`` ensemble trained with a Bradley-Terry loss.
+
+The pieces, in the order a feedback round uses them:
+
+* `reward_features` / `features_from_td`: the fixed-size per-step input, laid out by `feature_layout`.
+* `RewardEnsemble`: ``members`` MLPs ``F -> 256 -> 256 -> 256 -> 1``, LeakyReLU and a tanh output.
+* `bt_loss`: the Bradley-Terry cross-entropy on segment returns, with soft targets.
+* `RewardModel`: ensemble + Adam + feature config; `train`, `accuracy`, `disagreement`,
+  `select_by_disagreement`, `state_dict`.
+* `RewardRelabel` (env / replay-buffer transform) and `relabel_buffer` (PEBBLE's
+  ``relabel_with_predictor``): write ``("next", "reward")`` from the ensemble mean.
+
+Preference convention: ``pref`` is the probability that the *right* segment is better:
+0 = left better, 1 = right better, 0.5 = equal (B-Pref's label -1).
+"""
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDictBase
+from torch import Tensor, nn
+from torchrl.envs.transforms import Transform
+
+from navidiff.envs.transforms import ROBOT_RC_DIM, robot_centric
+from navidiff.keys import ACTION, AGENT_IS_STATIC, AGENT_MASK, AGENTS, NEXT, PREFERENCE, REWARD, ROBOT_STATE
+
+__all__ = [
+    "ABSORBING", "ACTION_FRAMES", "ACTION_SOURCES", "RewardEnsemble", "RewardModel", "RewardRelabel", "bt_loss",
+    "feature_layout", "features_from_td", "relabel_buffer", "reward_feature_dim", "reward_features",
+]
+
+ABSORBING = "absorbing"  # (S, H) bool: padding step after a terminated episode (navidiff.rlhf.segments)
+ACTION_FRAMES = ("world", "robot")  # frames of an action tensor given to `reward_features`
+# where a tensordict's step action comes from: ``action_key`` in one of ACTION_FRAMES, or "executed":
+# the world velocity of ``("next", ROBOT_STATE)``, which is what navidiff.rlhf.segments stores as ACTION
+ACTION_SOURCES = (*ACTION_FRAMES, "executed")
+_SLOT = 7  # per neighbour: [px', py', vx', vy', radius, gap, present]
+
+
+def reward_feature_dim(k: int = 5) -> int:
+    """Width F of `reward_features`: robot 9 + (k humans + 1 static) x 7 + preference 3 + action 2 + absorbing 1."""
+    return ROBOT_RC_DIM + (k + 1) * _SLOT + 3 + 2 + 1
+
+
+def feature_layout(k: int = 5) -> dict[str, slice]:
+    """Where each part sits in the last dim of `reward_features` (``humans`` holds k slots of 7)."""
+    sizes = {"robot": ROBOT_RC_DIM, "humans": k * _SLOT, "static": _SLOT, "preference": 3, "action": 2, "absorbing": 1}
+    out, start = {}, 0
+    for name, size in sizes.items():
+        out[name] = slice(start, start + size)
+        start += size
+    return out
+
+
+def _nearest(agents_rc: Tensor, candidate: Tensor, k: int) -> Tensor:
+    """(..., N, 7) robot-centric agents -> (..., k, 7) slots of the k candidates with the smallest gap."""
+    gap = agents_rc[..., 5] - agents_rc[..., 6]  # boundary distance = centre distance - radius sum
+    key = torch.where(candidate, gap, torch.full_like(gap, math.inf))
+    n = key.shape[-1]
+    if n < k:  # fewer agent rows than slots: pad with never-chosen rows
+        key = F.pad(key, (0, k - n), value=math.inf)
+        agents_rc, gap = F.pad(agents_rc, (0, 0, 0, k - n)), F.pad(gap, (0, k - n))
+    dist, idx = torch.topk(key, k, dim=-1, largest=False, sorted=True)
+    rows = torch.gather(agents_rc, -2, idx.unsqueeze(-1).expand(*idx.shape, agents_rc.shape[-1]))
+    present = torch.isfinite(dist).unsqueeze(-1)
+    slot = torch.cat([rows[..., 0:5], torch.gather(gap, -1, idx).unsqueeze(-1)], dim=-1)
+    slot = torch.where(present, slot, torch.zeros_like(slot))  # absent slots are all zero
+    return torch.cat([slot, present.to(slot.dtype)], dim=-1)
+
+
+def reward_features(
+    robot_state: Tensor,
+    agents: Tensor,
+    mask: Tensor,
+    is_static: Tensor,
+    preference: Tensor,
+    action: Tensor,
+    absorbing: Tensor | None = None,
+    k: int = 5,
+    use_heading: bool = True,
+    action_frame: str = "world",
+) -> Tensor:
+    """Fixed-size reward-model input of one step, on any leading dims ``...``.
+
+    Args:
+        robot_state: (..., 9) world-frame ``[px, py, vx, vy, radius, gx, gy, v_pref, theta]``.
+        agents: (..., N, 5) ``[px, py, vx, vy, radius]``; mask / is_static: (..., N) bool.
+        preference: (..., 3); action: (..., 2) holonomic velocity command, in ``action_frame``
+            ("world", or "robot" = the robot-centric frame, +x towards the goal, left unrotated).
+        absorbing: (...) bool, None = no absorbing steps.
+        k: number of human slots; use_heading: as in `robot_centric` (False for holonomic robots).
+
+    Returns:
+        (..., `reward_feature_dim(k)`) laid out as `feature_layout(k)`: ``robot_rc`` (9); k human slots and
+        one static-obstacle slot of ``[px', py', vx', vy', radius, gap, present]`` (robot-centric,
+        gap = centre distance - radius sum, nearest first by gap, absent slots zero); preference (3);
+        the robot-centric action divided by ``v_pref`` (2); the absorbing flag (1). Padded agents
+        (mask False) never enter, whatever their values; the order of agents does not matter
+        (up to exact ties in gap).
+    """
+    if action_frame not in ACTION_FRAMES:
+        raise ValueError(f"action_frame={action_frame!r}: allowed: {', '.join(ACTION_FRAMES)}")
+    dtype = robot_state.dtype
+    mask = mask.bool()
+    agents = torch.where(mask.unsqueeze(-1), agents, torch.zeros_like(agents))  # padding may hold NaN
+    robot_rc, agents_rc = robot_centric(robot_state, agents, mask, use_heading)
+    is_static = is_static.bool()
+    humans = _nearest(agents_rc, mask & ~is_static, k).flatten(-2)
+    static = _nearest(agents_rc, mask & is_static, 1).flatten(-2)
+    action = action.to(dtype)
+    if action_frame == "world":
+        to_goal = robot_state[..., 5:7] - robot_state[..., 0:2]
+        rot = torch.atan2(to_goal[..., 1], to_goal[..., 0])
+        c, s = torch.cos(rot), torch.sin(rot)
+        ax, ay = action[..., 0], action[..., 1]
+        action = torch.stack((ax * c + ay * s, ay * c - ax * s), dim=-1)
+    action = action / robot_state[..., 7:8].clamp_min(1e-6)
+    if absorbing is None:
+        flag = torch.zeros_like(robot_state[..., :1])
+    else:
+        flag = absorbing.to(dtype).unsqueeze(-1)
+    return torch.cat([robot_rc, humans, static, preference.to(dtype), action, flag], dim=-1)
+
+
+def features_from_td(
+    td: TensorDictBase, k: int = 5, use_heading: bool = True, action_key: Any = ACTION,
+    action_frame: str = "world", next_td: TensorDictBase | None = None,
+) -> Tensor:
+    """`reward_features` of the root keys of ``td`` (segments (S, H) or transitions (B,)).
+
+    ``ABSORBING`` is optional (absent: 0). ``action_frame`` is one of `ACTION_SOURCES`; "executed"
+    ignores ``action_key`` and reads the velocity of ``next_td`` (default ``td["next"]``).
+    """
+    if action_frame not in ACTION_SOURCES:
+        raise ValueError(f"action_frame={action_frame!r}: allowed: {', '.join(ACTION_SOURCES)}")
+    state = [ROBOT_STATE, AGENTS, AGENT_MASK, AGENT_IS_STATIC, PREFERENCE]
+    missing = [key for key in (*state, action_key) if td.get(key, None) is None and key != action_key
+               or key == action_key and action_frame != "executed" and td.get(key, None) is None]
+    if missing:
+        raise KeyError(f"reward features need {state} and the action; missing from the tensordict: {missing}")
+    if action_frame == "executed":
+        nxt = td.get(NEXT) if next_td is None else next_td
+        action, action_frame = nxt.get(ROBOT_STATE)[..., 2:4], "world"
+    else:
+        action = td.get(action_key)
+    robot, agents, mask, is_static, pref = (td.get(key) for key in state)
+    return reward_features(robot, agents, mask, is_static, pref, action, td.get(ABSORBING, None),
+                           k=k, use_heading=use_heading, action_frame=action_frame)
+
+
+class RewardEnsemble(nn.Module):
+    """B-Pref ``gen_net`` ensemble: ``features`` (..., F) -> per-member per-step rewards (..., members) in (-1, 1)."""
+
+    def __init__(
+        self, in_dim: int, members: int = 3, hidden: int = 256, layers: int = 3, generator: torch.Generator | None = None
+    ) -> None:
+        super().__init__()
+        def mlp() -> nn.Sequential:
+            dims = [in_dim] + [hidden] * layers
+            body = [m for a, b in zip(dims[:-1], dims[1:]) for m in (nn.Linear(a, b), nn.LeakyReLU())]
+            return nn.Sequential(*body, nn.Linear(hidden, 1), nn.Tanh())
+        self.members = nn.ModuleList(mlp() for _ in range(members))
+        if generator is not None:  # nn.Linear's default init, drawn from the given generator
+            for lin in (m for m in self.modules() if isinstance(m, nn.Linear)):
+                bound = 1.0 / math.sqrt(lin.in_features)
+                nn.init.uniform_(lin.weight, -bound, bound, generator=generator)
+                nn.init.uniform_(lin.bias, -bound, bound, generator=generator)
+
+    def forward(self, features: Tensor) -> Tensor:
+        return torch.stack([m(features).squeeze(-1) for m in self.members], dim=-1)
+
+    def mean(self, features: Tensor) -> Tensor:
+        """Ensemble-mean per-step reward (...): the reward the RL agent sees."""
+        return self(features).mean(-1)
+
+
+def bt_loss(r_left: Tensor, r_right: Tensor, pref: Tensor) -> Tensor:
+    """Bradley-Terry cross-entropy on segment returns, mean over pairs.
+
+    ``r_left`` / ``r_right``: per-step rewards (P, H) (summed over H) or returns (P,); ``pref`` (P,)
+    in [0, 1]. Loss = -[(1-pref) log sigmoid(R_l - R_r) + pref log sigmoid(R_r - R_l)]. Absorbing
+    steps are summed like any other: their features carry the flag, so the model can learn
+    their value rather than the loss hiding them.
+    """
+    if r_left.ndim == pref.ndim + 1:
+        r_left, r_right = r_left.sum(-1), r_right.sum(-1)
+    if r_left.shape != pref.shape or r_right.shape != pref.shape:
+        raise ValueError(f"bt_loss: returns {tuple(r_left.shape)}/{tuple(r_right.shape)} vs pref {tuple(pref.shape)}")
+    return F.binary_cross_entropy_with_logits(r_right - r_left, pref.to(r_left.dtype))
+
+
+def _acc_counts(r_left: Tensor, r_right: Tensor, pref: Tensor) -> tuple[float, int]:
+    """(correct, counted) over the non-equal labels."""
+    keep = pref != 0.5
+    correct = ((r_right > r_left) == (pref > 0.5)) & keep
+    return float(correct.sum()), int(keep.sum())
+
+
+class RewardModel:
+    """Ensemble + Adam + feature config of the learned reward (one feedback loop's state).
+
+    Not an ``nn.Module`` (its `train` is the fitting loop); ``self.ensemble`` is the module.
+    ``feature_dim`` defaults to `reward_feature_dim(k)`; pass it to train on other features.
+    """
+
+    def __init__(
+        self, feature_dim: int | None = None, *, k: int = 5, use_heading: bool = True, members: int = 3,
+        hidden: int = 256, lr: float = 3e-4, generator: torch.Generator | None = None,
+    ) -> None:
+        for name, value in (("k", k), ("members", members), ("hidden", hidden)):
+            if value < 1:
+                raise ValueError(f"RewardModel {name}={value}: must be >= 1")
+        dim = reward_feature_dim(k) if feature_dim is None else int(feature_dim)
+        self.config = {"feature_dim": dim, "k": k, "use_heading": use_heading, "members": members,
+                       "hidden": hidden, "lr": lr}
+        self.ensemble = RewardEnsemble(dim, members, hidden, generator=generator)
+        self.optimizer = torch.optim.Adam(self.ensemble.parameters(), lr=lr)
+
+    # --- inference --------------------------------------------------------------------------------
+    def features(self, td: TensorDictBase, action_key: Any = ACTION, action_frame: str = "world") -> Tensor:
+        """`features_from_td` with this model's ``k`` and ``use_heading``."""
+        return features_from_td(td, self.config["k"], self.config["use_heading"], action_key, action_frame)
+
+    def _check(self, feats: Tensor) -> Tensor:
+        if feats.shape[-1] != self.config["feature_dim"]:
+            raise ValueError(f"features have width {feats.shape[-1]}; the model expects {self.config['feature_dim']}")
+        param = next(self.ensemble.parameters())
+        return feats.to(param.device, param.dtype)
+
+    @torch.no_grad()
+    def predict(self, feats: Tensor) -> Tensor:
+        """Ensemble-mean per-step reward (...) of features (..., F)."""
+        return self.ensemble.mean(self._check(feats))
+
+    @torch.no_grad()
+    def _returns(self, left: Tensor, right: Tensor) -> tuple[Tensor, Tensor]:
+        """Per-member segment returns (P, members) of (P, H, F) features."""
+        return self.ensemble(self._check(left)).sum(-2), self.ensemble(self._check(right)).sum(-2)
+
+    def accuracy(self, left: Tensor, right: Tensor, prefs: Tensor) -> float:
+        """Share of non-equal labels whose better segment has the higher ensemble-mean return (nan if none)."""
+        r_l, r_r = self._returns(left, right)
+        correct, count = _acc_counts(r_l.mean(-1), r_r.mean(-1), prefs.to(r_l.device))
+        return correct / count if count else math.nan
+
+    def disagreement(self, left: Tensor, right: Tensor) -> Tensor:
+        """(P,) std over members (population std, as B-Pref's ``np.std``) of P(right better)."""
+        r_l, r_r = self._returns(left, right)
+        return torch.sigmoid(r_r - r_l).std(dim=-1, correction=0)
+
+    def select_by_disagreement(self, left: Tensor, right: Tensor, count: int) -> Tensor:
+        """Indices (count,) of the most disputed pairs, most disputed first (B-Pref ``feed_type`` 1)."""
+        d = self.disagreement(left, right)
+        return torch.topk(d, min(int(count), d.shape[0])).indices
+
+    # --- training ---------------------------------------------------------------------------------
+    def train(
+        self, left: Tensor, right: Tensor, prefs: Tensor, epochs: int = 200, batch: int = 128,
+        generator: torch.Generator | None = None, val_fraction: float = 0.1, patience: int = 10,
+        target_acc: float = 0.97,
+    ) -> dict[str, Any]:
+        """Fits the ensemble on labelled pairs; keeps the weights of the best held-out epoch.
+
+        Args:
+            left, right: (P, H, F) segment features; prefs: (P,) in [0, 1] (0.5 = equal).
+            epochs, batch: at most ``epochs`` passes, minibatches of ``batch`` pairs; every member
+                walks its own permutation of the same training pairs (B-Pref: not a bootstrap).
+            generator: drives the train/val split and the shuffles (None: a fresh generator, seed 0).
+            val_fraction: share of pairs held out for early stopping (0: use training accuracy).
+            patience, target_acc: stop once the score exceeds ``target_acc`` or has not improved for
+                ``patience`` epochs.
+
+        Returns:
+            ``{"loss", "train_acc", "val_acc"}`` per-epoch lists (loss summed over members, mean over
+            pairs), ``"best_epoch"``, ``"best_acc"``, ``"stop"`` ("target" / "patience" / "epochs"),
+            ``"val_idx"`` (held-out pair indices).
+        """
+        left, right = self._check(left), self._check(right)
+        prefs = prefs.to(left.device, left.dtype)
+        if not (left.shape == right.shape and left.ndim == 3 and prefs.shape == left.shape[:1]):
+            raise ValueError(f"train: left/right (P, H, F), prefs (P,); got {tuple(left.shape)}, "
+                             f"{tuple(right.shape)}, {tuple(prefs.shape)}")
+        if ((prefs < 0) | (prefs > 1)).any():
+            raise ValueError("train: prefs must lie in [0, 1] (0 left better, 1 right better, 0.5 equal)")
+        g = generator if generator is not None else torch.Generator().manual_seed(0)
+        n = prefs.shape[0]
+        perm = torch.randperm(n, generator=g)
+        n_val = min(max(int(round(n * val_fraction)), 1 if val_fraction > 0 else 0), n - 1)
+        val_idx, train_idx = perm[:n_val], perm[n_val:]
+        members = self.ensemble.members
+        hist: dict[str, Any] = {"loss": [], "train_acc": [], "val_acc": [], "best_epoch": -1,
+                                "best_acc": -math.inf, "stop": "epochs", "val_idx": val_idx}
+        best_state, since_best = copy.deepcopy(self.ensemble.state_dict()), 0
+        for epoch in range(epochs):
+            self.ensemble.train()
+            orders = [train_idx[torch.randperm(train_idx.numel(), generator=g)] for _ in members]
+            loss_sum, correct, counted = 0.0, 0.0, 0
+            for start in range(0, train_idx.numel(), batch):
+                loss = left.new_zeros(())
+                for member, order in zip(members, orders):
+                    idx = order[start:start + batch].to(left.device)
+                    r = member(torch.cat([left[idx], right[idx]])).squeeze(-1).sum(-1)
+                    r_l, r_r = r.chunk(2)
+                    member_loss = bt_loss(r_l, r_r, prefs[idx])
+                    loss = loss + member_loss
+                    c, m = _acc_counts(r_l.detach(), r_r.detach(), prefs[idx])
+                    correct, counted = correct + c, counted + m
+                    loss_sum += float(member_loss.detach()) * idx.numel()
+                self.optimizer.zero_grad()
+                loss.backward()
+                self.optimizer.step()
+            self.ensemble.eval()
+            train_acc = correct / counted if counted else math.nan
+            val_acc = self.accuracy(left[val_idx], right[val_idx], prefs[val_idx]) if n_val else math.nan
+            hist["loss"].append(loss_sum / train_idx.numel())
+            hist["train_acc"].append(train_acc)
+            hist["val_acc"].append(val_acc)
+            score = train_acc if math.isnan(val_acc) else val_acc
+            if score > hist["best_acc"]:
+                hist["best_acc"], hist["best_epoch"], since_best = score, epoch, 0
+                best_state = copy.deepcopy(self.ensemble.state_dict())
+            else:
+                since_best += 1
+            if score > target_acc:
+                hist["stop"] = "target"
+                break
+            if since_best >= patience:
+                hist["stop"] = "patience"
+                break
+        self.ensemble.load_state_dict(best_state)
+        return hist
+
+    # --- checkpoints ------------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """``{"config", "ensemble", "optimizer"}``; the caller saves it (atomically)."""
+        return {"config": dict(self.config), "ensemble": self.ensemble.state_dict(),
+                "optimizer": self.optimizer.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        for name, value in state["config"].items():
+            if name != "lr" and self.config.get(name) != value:
+                raise ValueError(f"reward-model checkpoint has {name}={value!r}, this model {self.config.get(name)!r}")
+        self.ensemble.load_state_dict(state["ensemble"])
+        self.optimizer.load_state_dict(state["optimizer"])
+
+    @classmethod
+    def from_state_dict(cls, state: dict[str, Any]) -> RewardModel:
+        cfg = state["config"]
+        model = cls(cfg["feature_dim"], k=cfg["k"], use_heading=cfg["use_heading"], members=cfg["members"],
+                    hidden=cfg["hidden"], lr=cfg["lr"])
+        model.load_state_dict(state)
+        return model
+
+
+def _step_reward(model: RewardModel, td: TensorDictBase, action_key: Any, action_frame: str, like: Tensor | None) -> Tensor:
+    """Ensemble mean on the state before the action + the action, shaped and typed as ``like`` (else (..., 1))."""
+    r = model.predict(model.features(td, action_key, action_frame))
+    if like is None:
+        return r.unsqueeze(-1)
+    return r.reshape(like.shape).to(like.device, like.dtype)
+
+
+class RewardRelabel(Transform):
+    """Learned reward as a transform: ``("next", REWARD)`` (B, 1) <- ensemble mean of the step features.
+
+    Reads the root (pre-action) ``ROBOT_STATE``, ``AGENTS``, ``AGENT_MASK``, ``AGENT_IS_STATIC``,
+    ``PREFERENCE`` and ``action_key`` (optional root ``ABSORBING``). In a `TransformedEnv` it runs
+    after the inverse transforms, so behind `RobotCentricAction` the action it sees is world-frame
+    (``action_frame="world"``), while the stored ``ACTION`` is robot-frame (relabel those with
+    ``action_frame="robot"``). As a replay-buffer transform, `forward` relabels each sample.
+    """
+
+    def __init__(self, model: RewardModel, action_key: Any = ACTION, action_frame: str = "world") -> None:
+        if action_frame not in ACTION_FRAMES:
+            raise ValueError(f"action_frame={action_frame!r}: allowed: {', '.join(ACTION_FRAMES)}")
+        super().__init__(in_keys=[], out_keys=[])
+        self.model, self.action_key, self.action_frame = model, action_key, action_frame
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        like = next_tensordict.get(REWARD, None)
+        next_tensordict.set(REWARD, _step_reward(self.model, tensordict, self.action_key, self.action_frame, like))
+        return next_tensordict
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        like = tensordict.get((NEXT, REWARD), None)
+        tensordict.set((NEXT, REWARD), _step_reward(self.model, tensordict, self.action_key, self.action_frame, like))
+        return tensordict
+
+
+def relabel_buffer(
+    buffer_or_td: Any, model: RewardModel, chunk: int = 4096, action_key: Any = ACTION, action_frame: str = "world"
+) -> Any:
+    """Rewrites ``("next", REWARD)`` of every stored transition in place, ``chunk`` rows at a time.
+
+    ``buffer_or_td``: a TensorDict with the transitions along dim 0, or a torchrl replay buffer on a
+    tensor storage (its ``storage`` is read and written directly: no buffer transforms, no change
+    to the cursor, the length or the sampler). Nothing but that reward changes. Returns the input.
+    """
+    if chunk < 1:
+        raise ValueError(f"relabel_buffer chunk={chunk}: must be >= 1")
+    key = (NEXT, REWARD)
+    if isinstance(buffer_or_td, TensorDictBase):
+        td = buffer_or_td
+        for start in range(0, td.shape[0], chunk):
+            sl = slice(start, start + chunk)
+            part = td[sl]
+            td.set_at_(key, _step_reward(model, part, action_key, action_frame, part.get(key)), sl)
+        return td
+    storage = buffer_or_td.storage
+    if len(storage) == 0:
+        return buffer_or_td
+    stored = storage[:]  # the filled rows, as views
+    if not isinstance(stored, TensorDictBase):
+        raise TypeError(f"relabel_buffer needs a tensordict storage, got {type(storage).__name__} holding {type(stored).__name__}")
+    for start in range(0, stored.shape[0], chunk):
+        sl = slice(start, min(start + chunk, stored.shape[0]))
+        part = stored[sl]
+        reward = _step_reward(model, part, action_key, action_frame, part.get(key))
+        storage[sl] = part.empty().set(key, reward)  # Storage.__setitem__: set(set_cursor=False)
+    return buffer_or_td

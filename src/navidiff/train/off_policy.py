@@ -1,0 +1,292 @@
+"""Off-policy fine-tuning with TorchRL's stock `SACLoss` (model_design.md section 8; docs/training.md).
+
+`run_sac(cfg)` trains ``cfg.algo`` (``algo=sac``) in ``cfg.run_dir``: a `Collector` over the batched
+training env, a uniform replay buffer (`LazyTensorStorage`; torchrl's prioritized replay does not
+load against torch 2.13), `SACLoss` with an L2 critic, two Q-networks with their own encoder
+(``model.encoder``), a learned temperature clamped to ``[min_alpha, max_alpha]`` and target entropy
+``-2``, `SoftUpdate` of the target Q-networks. The actor is initialised from a PPO checkpoint
+(``algo.init_from``, required for fine-tuning; null trains from scratch) and frozen for the first
+``algo.q_warmup_updates`` updates while the Q-networks learn (the PPO critic is a V, not a Q).
+
+``feedback`` (`navidiff.train.rlhf`) plugs the preference stage in: it relabels every collected
+batch with the learned reward before it enters the buffer and, on its schedule, collects labels,
+retrains the reward model and relabels the whole buffer.
+
+Checkpoints are atomic and hold the replay buffer too, so a killed run resumes with the same
+command and loses at most the frames since the last checkpoint.
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any, Protocol
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.envs.utils import ExplorationType
+from torchrl.modules import ValueOperator
+from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
+from tqdm import tqdm
+
+from navidiff import keys
+from navidiff.deploy.policy import make_deploy_policy
+from navidiff.envs.factory import apply_threads
+from navidiff.eval.evaluate import evaluate
+from navidiff.models.factory import encoder_in_keys, make_encoder, observation_sizes
+from navidiff.models.heads import make_mlp
+from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, load_checkpoint, warm_start
+from navidiff.train.logging import make_logger
+from navidiff.train.on_policy import (
+    RESUME_KEYS, _check_seed, _mismatch, episode_stats, make_models, make_train_env, validate,
+)
+
+__all__ = ["QValueNet", "check_sac", "make_qvalue", "make_sac_loss", "run_sac"]
+
+STATE_ACTION_VALUE = "state_action_value"  # torchrl's SACLoss default key
+
+
+class Feedback(Protocol):
+    """What `run_sac` needs from a preference stage (`navidiff.train.rlhf.PreferenceFeedback`)."""
+
+    def on_batch(self, batch: TensorDictBase) -> TensorDictBase: ...
+    def maybe_update(self, frames: int, buffer: ReplayBuffer) -> dict[str, float]: ...
+    def state_dict(self) -> dict[str, Any]: ...
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+class QValueNet(nn.Module):
+    """Own encoder + MLP on ``[robot_feat, action]``: observation, ``action`` (*b, 2) -> Q (*b, 1)."""
+
+    def __init__(self, encoder: nn.Module, action_dim: int, hidden: tuple[int, ...]) -> None:
+        super().__init__()
+        self.encoder = encoder
+        self.mlp = make_mlp(encoder.d_model + action_dim, hidden, 1, "relu", out_gain=1.0)
+
+    def forward(self, robot: torch.Tensor, agents: torch.Tensor, mask: torch.Tensor, is_static: torch.Tensor,
+                action: torch.Tensor) -> torch.Tensor:
+        feat = self.encoder(robot, agents, mask, is_static)[1]
+        return self.mlp(torch.cat([feat, action], dim=-1))
+
+
+def make_qvalue(cfg: DictConfig, env: Any) -> ValueOperator:
+    """Q(s, a) (``state_action_value``) with a fresh ``cfg.model.encoder`` and ``algo.q_hidden``."""
+    sizes = observation_sizes(env)
+    net = QValueNet(make_encoder(cfg.model.encoder, **sizes), 2, tuple(int(h) for h in cfg.algo.q_hidden))
+    robot = env.observation_spec[encoder_in_keys(sizes["history"])[0]]
+    net = net.to(robot.device).to(robot.dtype)
+    return ValueOperator(net, in_keys=[*encoder_in_keys(sizes["history"]), keys.ACTION],
+                         out_keys=[STATE_ACTION_VALUE])
+
+
+def check_sac(algo: DictConfig) -> None:
+    """Start-up checks of ``cfg.algo`` for SAC, naming field, value and what is allowed."""
+    rules = {
+        "num_envs": (1, None), "frames_per_batch": (1, None), "total_frames": (1, None), "batch_size": (1, None),
+        "buffer_size": (1, None), "updates_per_batch": (1, None), "q_warmup_updates": (0, None),
+        "target_update_every": (1, None),
+    }
+    for name, (lo, _) in rules.items():
+        v = algo.get(name)
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            raise ValueError(f"algo.{name}={v!r}: must be an integer >= {lo}")
+    for name in ("gamma", "tau"):
+        v = algo.get(name)
+        if not isinstance(v, (int, float)) or not 0 < v <= 1:
+            raise ValueError(f"algo.{name}={v!r}: must be in (0, 1]")
+    for name in ("actor_lr", "qvalue_lr", "alpha_lr", "alpha_init", "min_alpha", "max_alpha"):
+        v = algo.get(name)
+        if not isinstance(v, (int, float)) or not v > 0:
+            raise ValueError(f"algo.{name}={v!r}: must be a number > 0")
+    if not algo.min_alpha <= algo.alpha_init <= algo.max_alpha:
+        raise ValueError(f"algo.alpha_init={algo.alpha_init}: must lie in [algo.min_alpha={algo.min_alpha}, "
+                         f"algo.max_alpha={algo.max_alpha}]")
+    if algo.frames_per_batch % algo.num_envs:
+        raise ValueError(f"algo.frames_per_batch={algo.frames_per_batch}: must be a multiple of "
+                         f"algo.num_envs={algo.num_envs}")
+
+
+def make_sac_loss(algo: DictConfig, actor: TensorDictModule, qvalue: TensorDictModule) -> tuple[SACLoss, SoftUpdate]:
+    """Stock `SACLoss` (L2 critic, 2 Q-nets, learned clamped alpha, TD(0) with ``algo.gamma``) + `SoftUpdate`."""
+    loss = SACLoss(actor, qvalue, num_qvalue_nets=2, loss_function="l2", alpha_init=float(algo.alpha_init),
+                   min_alpha=float(algo.min_alpha), max_alpha=float(algo.max_alpha), fixed_alpha=False,
+                   target_entropy=float(algo.target_entropy), delay_qvalue=True, deactivate_vmap=True)
+    loss.set_keys(log_prob=keys.ACTION_LOG_PROB)
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=float(algo.gamma))
+    return loss, SoftUpdate(loss, tau=float(algo.tau))
+
+
+def _optimizers(algo: DictConfig, loss: SACLoss) -> dict[str, torch.optim.Optimizer]:
+    return {
+        "actor": torch.optim.Adam(loss.actor_network_params.values(True, True), lr=float(algo.actor_lr)),
+        "qvalue": torch.optim.Adam(loss.qvalue_network_params.values(True, True), lr=float(algo.qvalue_lr)),
+        "alpha": torch.optim.Adam([loss.log_alpha], lr=float(algo.alpha_lr)),
+    }
+
+
+def sac_update(loss: SACLoss, optims: dict[str, torch.optim.Optimizer], sample: TensorDictBase,
+               train_actor: bool, max_grad_norm: float) -> dict[str, float]:
+    """One SAC step on ``sample``: Q always; actor and alpha unless ``train_actor`` is False (Q warm-up)."""
+    out = loss(sample)
+    names = ["loss_qvalue"] + (["loss_actor", "loss_alpha"] if train_actor else [])
+    for o in optims.values():
+        o.zero_grad(set_to_none=True)
+    sum(out[n] for n in names).backward()
+    stats: dict[str, float] = {}
+    for name, opt in optims.items():
+        if name == "actor" and not train_actor or name == "alpha" and not train_actor:
+            continue
+        params = [p for g in opt.param_groups for p in g["params"]]
+        stats[f"grad_norm_{name}"] = float(torch.nn.utils.clip_grad_norm_(params, max_grad_norm))
+        opt.step()
+    stats.update({k: float(v.detach()) for k, v in out.items() if v.numel() == 1})
+    return stats
+
+
+def _buffer(algo: DictConfig) -> ReplayBuffer:
+    return ReplayBuffer(storage=LazyTensorStorage(int(algo.buffer_size)), batch_size=int(algo.batch_size))
+
+
+_BUFFER_DROP = (keys.AGENT_FEAT, keys.COND, keys.CAND_ACTIONS, keys.LED_MU, keys.LED_LOGVAR, keys.PH_FORCE,
+                keys.PH_ENERGY, keys.LOC, keys.SCALE)  # recomputed in the loss: keep replay memory small
+
+
+def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]:
+    """Trains (or resumes) the SAC run ``cfg.run_dir``; returns a summary (as `run_ppo`)."""
+    apply_threads(cfg)
+    algo, tr = cfg.algo, cfg.train
+    check_sac(algo)
+    seed = _check_seed(cfg)
+    run_dir = Path(cfg.run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(seed)
+    env = make_train_env(cfg)
+    actor, _ = make_models(cfg, env)
+    qvalue = make_qvalue(cfg, env)
+    with torch.no_grad():
+        qvalue(env.fake_tensordict())
+    loss, target = make_sac_loss(algo, actor, qvalue)
+    optims = _optimizers(algo, loss)
+    buffer = _buffer(algo)
+    n_iter = math.ceil(int(algo.total_frames) / int(algo.frames_per_batch))
+    config = OmegaConf.to_container(cfg, resolve=True)
+    state = {"iteration": 0, "frames": 0, "updates": 0, "best_success": -1.0, "seconds": 0.0, "wall_seconds": 0.0,
+             "logger": {}}
+    ckpt_path = run_dir / "checkpoint.pt"
+    if tr.resume and ckpt_path.exists():
+        ckpt = load_checkpoint(ckpt_path)
+        diff = [d for k in RESUME_KEYS for d in _mismatch({k: ckpt["config"].get(k)}, {k: config.get(k)})]
+        if diff:
+            raise ValueError(f"run_dir={str(run_dir)!r} holds a checkpoint of a different config ({', '.join(diff)} "
+                             "differ); pick another run_dir / experiment_name, or train.resume=false to start over")
+        loss.load_state_dict(ckpt["loss"])
+        for name, opt in optims.items():
+            opt.load_state_dict(ckpt["optimizer"][name])
+        torch.set_rng_state(ckpt["torch_rng"])
+        env.base_env.set_rng_state(ckpt["env_rng"])
+        if ckpt["buffer"] is not None:
+            buffer.extend(ckpt["buffer"])
+        if feedback is not None:
+            feedback.load_state_dict(ckpt["feedback"])
+        state = {k: ckpt[k] for k in state}
+    elif algo.get("init_from"):
+        src = warm_start(str(algo.init_from), {"actor": actor})
+        print(f"SAC: actor from {algo.init_from} ({int(src['frames'])} frames); Q-networks, alpha and "
+              "optimizers start fresh", flush=True)
+    OmegaConf.save(cfg, run_dir / "config.yaml")
+    logger = make_logger(cfg.logger, run_dir, cfg, state=state["logger"])
+    logger.truncate(state["iteration"])
+    deploy = make_deploy_policy(actor, int(cfg.history), str(cfg.env.robot.kinematics), str(cfg.action_frame))
+
+    def save_checkpoint() -> None:
+        state["logger"] = logger.state()
+        stored = buffer[:] if len(buffer) else None
+        atomic_save({**state, "actor": actor.state_dict(), "critic": qvalue.state_dict(), "loss": loss.state_dict(),
+                     "optimizer": {k: o.state_dict() for k, o in optims.items()}, "torch_rng": torch.get_rng_state(),
+                     "env_rng": env.base_env.get_rng_state(), "sampler_rng": torch.get_rng_state(),
+                     "buffer": stored, "feedback": feedback.state_dict() if feedback is not None else None,
+                     "config": config, "version": CHECKPOINT_VERSION}, ckpt_path)
+
+    def save_policy(name: str) -> None:
+        deploy.reset()
+        atomic_save({"policy": deploy, "config": config, "iteration": state["iteration"],
+                     "frames": state["frames"]}, run_dir / name)
+
+    start_iter, row, val = state["iteration"], {}, {}
+    if state["iteration"] < n_iter:
+        collector = Collector(env, actor, frames_per_batch=int(algo.frames_per_batch),
+                              total_frames=(n_iter - state["iteration"]) * int(algo.frames_per_batch),
+                              exploration_type=ExplorationType.RANDOM, auto_register_policy_transforms=False)
+        bar = tqdm(total=n_iter * int(algo.frames_per_batch), initial=state["frames"], unit="frame",
+                   unit_scale=True, disable=not tr.progress, dynamic_ncols=True, desc=f"{cfg.experiment_name} sac")
+        t_last = time.perf_counter()
+        for batch in collector:
+            stats_fb: dict[str, float] = {}
+            if feedback is not None:
+                batch = feedback.on_batch(batch)
+            buffer.extend(batch.reshape(-1).exclude(*_BUFFER_DROP))
+            state["frames"] += batch.numel()
+            if feedback is not None:
+                stats_fb = feedback.maybe_update(state["frames"], buffer)
+            sums: dict[str, float] = {}
+            if len(buffer) >= int(algo.batch_size):
+                for _ in range(int(algo.updates_per_batch)):
+                    train_actor = state["updates"] >= int(algo.q_warmup_updates)
+                    stats = sac_update(loss, optims, buffer.sample(), train_actor, float(algo.max_grad_norm))
+                    state["updates"] += 1
+                    if state["updates"] % int(algo.target_update_every) == 0:
+                        target.step()
+                    for k, v in stats.items():
+                        sums[k] = sums.get(k, 0.0) + v
+            collector.update_policy_weights_()
+            t_iter = time.perf_counter() - t_last
+            state["iteration"] += 1
+            state["seconds"] += t_iter
+            it = state["iteration"]
+            n_up = max(1, int(algo.updates_per_batch)) if sums else 1
+            row = {"iteration": it, "frames": state["frames"], "updates": state["updates"],
+                   "seconds": round(state["seconds"], 3), "fps": batch.numel() / t_iter,
+                   **episode_stats(batch), **{k: v / n_up for k, v in sums.items()}, **stats_fb}
+            if tr.eval_every and (it % int(tr.eval_every) == 0 or it == n_iter):
+                actor.eval()
+                val = validate(deploy, cfg, int(tr.eval_episodes))
+                actor.train()
+                row.update({f"val_{k}": val[k] for k in ("success_rate", "collision_rate", "timeout_rate",
+                                                          "discounted_return", "navigation_time", "social_score")})
+                if val["success_rate"] is not None and val["success_rate"] > state["best_success"]:
+                    state["best_success"] = float(val["success_rate"])
+                    save_policy("policy_best.pt")
+            state["wall_seconds"] += time.perf_counter() - t_last
+            row["wall_seconds"] = round(state["wall_seconds"], 3)
+            logger.log(row, step=it)
+            bar.update(batch.numel())
+            bar.set_postfix(fps=f"{row['fps']:.0f}", success=f"{row.get('success_rate', math.nan):.2f}",
+                            refresh=False)
+            stopped = tr.max_iterations is not None and it - start_iter >= int(tr.max_iterations) and it < n_iter
+            if it == n_iter or stopped or (tr.checkpoint_every and it % int(tr.checkpoint_every) == 0):
+                save_checkpoint()
+            if stopped:
+                break
+            t_last = time.perf_counter()
+        bar.close()
+        collector.shutdown()
+    result: dict[str, Any] = {"run_dir": str(run_dir), "iteration": state["iteration"], "iterations": n_iter,
+                              "frames": state["frames"], "updates": state["updates"], "seconds": state["seconds"],
+                              "resumed_from": start_iter, "wall_seconds": state["wall_seconds"],
+                              "finished": state["iteration"] >= n_iter, "last": row, "validation": val,
+                              "fps": state["frames"] / state["seconds"] if state["seconds"] else math.nan}
+    if result["finished"]:
+        save_policy("policy.pt")
+        if tr.final_eval and not (start_iter >= n_iter and (run_dir / "metrics.json").exists()):
+            actor.eval()
+            result["eval"] = evaluate(deploy, cfg, run_dir, policy_name=str(cfg.experiment_name),
+                                      progress=bool(tr.progress))
+    logger.close()
+    env.close()
+    return result
+

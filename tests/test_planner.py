@@ -1,0 +1,227 @@
+"""Deployable planner: the evaluation pipeline's actions from raw detections, crowd sizes, velocity estimate, export."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from navidiff import keys
+from navidiff.deploy import make_deploy_policy
+from navidiff.deploy.export import ExportError, PolicyCore, export_policy, load_exported, make_example_inputs
+from navidiff.deploy.planner import NearestNeighbourTracker, Planner, SlotAssigner
+from navidiff.deploy.policy import ObservationHistory
+from navidiff.envs.factory import make_env, make_env_config
+from navidiff.train.on_policy import make_models, make_train_env
+
+from conftest import REPO_ROOT
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+TINY = ["env=tiny", "algo.num_envs=1", "model.encoder.d_model=16", "model.encoder.heads=2", "model.encoder.ffn=32",
+        "env.randomize_attributes=true", "env.preference.social_distance_range=[0.2,0.6]",
+        "env.preference.sides=[-1,0,1]", "env.preference.speed_fraction_range=[0.5,1.0]"]
+DIFF = ["model/actor=diffusion", "model.actor.steps=10", "model.actor.leap=2", "model.actor.candidates=4"]
+
+
+def _build(extra: list[str] = ()) -> tuple:
+    """An untrained actor (weights perturbed so that actions vary) wrapped as a DeployPolicy, and its config."""
+    cfg = make_env_config([*TINY, *extra])
+    torch.manual_seed(0)
+    actor, _ = make_models(cfg, make_train_env(cfg))
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    policy = make_deploy_policy(actor, int(cfg.history), str(cfg.env.robot.kinematics), str(cfg.action_frame))
+    return policy, OmegaConf.to_container(cfg, resolve=True)
+
+
+@pytest.fixture(scope="module")
+def gaussian() -> tuple:
+    return _build()
+
+
+@pytest.fixture(scope="module")
+def record(gaussian) -> list[dict[str, torch.Tensor]]:
+    """A bare-env episode run by the DeployPolicy: the world-frame observation and the action of each step."""
+    policy, config = gaussian
+    for seed in range(10, 40):  # the first scene whose episode lasts 15 steps
+        env = make_env(config, batch_size=1, seed=seed, transforms=False)
+        td, steps = env.reset(), []
+        policy.reset()
+        for _ in range(15):
+            td = policy(td)
+            steps.append({k: td[k][0].clone() for k in (keys.ROBOT_STATE, keys.AGENTS, keys.AGENT_MASK,
+                                                        keys.AGENT_IS_STATIC, keys.PREFERENCE, keys.ACTION)})
+            td = env.step(td)[keys.NEXT]
+            if td[keys.DONE].any():
+                break
+        if len(steps) == 15:
+            return steps
+    raise AssertionError("no 15-step episode in 30 scenes")
+
+
+def _raw(step: dict[str, torch.Tensor], velocities: bool = True) -> dict:
+    """What a robot would feed the Planner at this step: odometry, tracked people, mapped obstacles."""
+    r, a = (step[k].double().numpy() for k in (keys.ROBOT_STATE, keys.AGENTS))
+    m, s = (step[k].numpy() for k in (keys.AGENT_MASK, keys.AGENT_IS_STATIC))
+    people = a[m & ~s]
+    return {"robot_state": r[[0, 1, 2, 3, 4, 8]], "goal": r[5:7], "preferences": step[keys.PREFERENCE].tolist(),
+            "detections": people if velocities else people[:, [0, 1, 4]], "static": a[m & s][:, [0, 1, 4]]}
+
+
+def _replay(planner: Planner, record: list, **kw) -> torch.Tensor:
+    planner.reset()
+    return torch.tensor([planner.act(**_raw(step, **kw)) for step in record])
+
+
+def test_planner_matches_the_evaluation_pipeline(gaussian, record, tmp_path) -> None:
+    """Raw detections with velocities -> the DeployPolicy's actions on the bare env, step by step."""
+    policy, config = gaussian
+    ref = torch.stack([s[keys.ACTION] for s in record])
+    assert ref.std(0).min() > 0.05  # non-trivial actions
+    got = _replay(Planner(policy, config, clip=False), record)
+    torch.testing.assert_close(got, ref, atol=1e-5, rtol=0)
+    clipped = ref * (1.0 / ref.norm(dim=-1, keepdim=True).clamp_min(1.0))  # v_pref = 1: the simulator's disc
+    torch.testing.assert_close(_replay(Planner(policy, config), record), clipped, atol=1e-5, rtol=0)
+    torch.save({"policy": policy, "config": config}, tmp_path / "policy.pt")  # a run's policy.pt
+    torch.testing.assert_close(_replay(Planner.from_checkpoint(tmp_path / "policy.pt", clip=False), record[:4]),
+                               ref[:4], atol=1e-5, rtol=0)
+    torch.save({"actor": policy.module[1].state_dict(), "config": config}, tmp_path / "checkpoint.pt")
+    rebuilt = Planner.from_checkpoint(tmp_path / "checkpoint.pt", clip=False)  # actor rebuilt from the config
+    torch.testing.assert_close(_replay(rebuilt, record[:4]), ref[:4], atol=1e-5, rtol=0)
+
+
+def test_velocity_estimate_is_the_finite_difference() -> None:
+    tracker, dt = NearestNeighbourTracker(gate=1.0), 0.25
+    v = np.array([[0.8, 0.0], [0.0, -0.6], [0.5, 0.5]])
+    p0 = np.array([[0.0, 0.0], [1.5, 0.0], [0.0, 2.0]])
+    ids0, vel0 = tracker.update(p0, dt)
+    assert np.array_equal(vel0, np.zeros((3, 2))) and len(set(ids0)) == 3  # first sight: 0
+    p1 = p0 + v * dt
+    order = [2, 0, 1]  # another detection order: matched by position
+    ids1, vel1 = tracker.update(np.vstack([p1[order], [[9.0, 9.0]]]), dt)
+    np.testing.assert_allclose(vel1[:3], (p1 - p0)[order] / dt, atol=1e-12)
+    assert ids1[:3] == [ids0[i] for i in order] and ids1[3] not in ids0 and np.array_equal(vel1[3], [0.0, 0.0])
+    ids2, vel2 = tracker.update(p1[[0]] + [[0.3, 0.4]], dt=0.5)  # dt per call
+    assert ids2 == [ids0[0]] and np.allclose(vel2, [[0.6, 0.8]])
+    _, far = tracker.update(p1[[0]] + [[2.0, 0.0]], dt)  # outside the gate: a new track
+    assert np.array_equal(far, [[0.0, 0.0]])
+    by_id = NearestNeighbourTracker()
+    by_id.update(p0, dt, ids=["a", "b", "c"])
+    _, vel = by_id.update(p0[[1, 0]] + 2.0, dt, ids=["b", "a"])  # ids beat positions (a 2.8 m jump)
+    np.testing.assert_allclose(vel, np.full((2, 2), 8.0))
+
+
+def test_planner_estimates_velocities_when_absent(gaussian, record) -> None:
+    planner = Planner(*gaussian)
+    planner.reset()
+    first = _raw(record[0], velocities=False)
+    planner.act(**first)
+    assert np.array_equal(planner.last_observation["velocities"], np.zeros((3, 2)))
+    second = _raw(record[1], velocities=False)
+    planner.act(**second)
+    finite = (second["detections"][:, :2] - first["detections"][:, :2]) / 0.25
+    np.testing.assert_allclose(planner.last_observation["velocities"], finite, atol=1e-9)
+    agents = planner.last_observation[keys.AGENTS][0]
+    torch.testing.assert_close(agents[:3, 2:4], torch.tensor(finite, dtype=torch.float32))
+
+
+@pytest.mark.parametrize("people", [0, 3, 12])
+def test_any_crowd_size_observes_the_nearest(gaussian, people) -> None:
+    policy, config = gaussian
+    planner = Planner(policy, config)  # N = 4 slots (3 humans + 1 static in env=tiny)
+    gen = np.random.default_rng(people)
+    for step in range(3):
+        det = gen.uniform(-3, 3, size=(people, 4))
+        vx, vy = planner.act([0.0, 0.0, 0.1, 0.0, 0.3], det, goal=(4.0, 0.0), static=[[1.0, 1.0]])
+        obs = planner.last_observation
+        assert np.isfinite([vx, vy]).all() and np.hypot(vx, vy) <= 1.0 + 1e-6
+        ent = np.vstack([det[:, :2], [[1.0, 1.0]]])
+        nearest = np.sort(np.linalg.norm(ent, axis=1))[:4]
+        got = obs[keys.AGENTS][0, :, :2].double().norm(dim=-1)[obs[keys.AGENT_MASK][0]]
+        np.testing.assert_allclose(np.sort(got.numpy()), nearest, atol=1e-6)
+        assert int(obs[keys.AGENT_MASK].sum()) == min(people + 1, 4) and int(obs[keys.AGENT_IS_STATIC].sum()) == 1
+        assert int(obs[keys.STEP_COUNT]) == step
+
+
+def test_slots_are_stable_and_reused_after_a_gap() -> None:
+    slots = SlotAssigner(4)
+    assert slots.assign(["a", "b", "c"], np.array([1.0, 2.0, 3.0])).tolist() == [0, 1, 2]
+    assert slots.assign(["c", "b", "d"], np.array([3.0, 2.0, 1.0])).tolist() == [2, 1, 3]  # a left: d avoids slot 0
+    assert slots.assign(["b", "c", "d", "e"], np.ones(4)).tolist() == [1, 2, 3, 0]  # slot 0 empty one call: reused
+    assert slots.assign(list("bcdef"), np.array([5.0, 1, 1, 1, 1])).tolist() == [-1, 2, 3, 0, 1]  # b farthest: dropped
+
+
+@pytest.fixture(scope="module")
+def exported(gaussian, tmp_path_factory) -> Path:
+    """The Gaussian policy exported by `Planner.export` (N = 4 slots, T = 6, settings inside)."""
+    return Planner(*gaussian).export(tmp_path_factory.mktemp("export") / "policy.pt2")
+
+
+@pytest.mark.parametrize("extra", [[], DIFF], ids=["gaussian", "diffusion"])
+def test_exported_policy_gives_the_eager_actions(gaussian, record, exported, tmp_path, extra) -> None:
+    policy, config = gaussian if not extra else _build(extra)
+    eager = Planner(policy, config, clip=False)
+    path = exported if not extra else eager.export(tmp_path / "policy.pt2")
+    exported = Planner.from_exported(path, clip=False)  # settings from the file
+    assert (exported.slots, exported.history, exported.settings) == (4, 6, eager.settings)
+    torch.testing.assert_close(_replay(exported, record), _replay(eager, record), atol=1e-5, rtol=0)
+    torch.testing.assert_close(_replay(Planner.from_exported(path, config, clip=False), record, velocities=False),
+                               _replay(eager, record, velocities=False), atol=1e-5, rtol=0)
+
+
+def test_export_loads_with_torch_alone(gaussian, record, exported, tmp_path) -> None:
+    """The .pt2 runs in a fresh interpreter that imports only torch; same actions as the eager PolicyCore."""
+    policy, _ = gaussian
+    obs = ObservationHistory(6)
+    inputs = []
+    for t, s in enumerate(record):
+        out = obs(*(s[k][None] for k in (keys.ROBOT_STATE, keys.AGENTS, keys.AGENT_MASK, keys.AGENT_IS_STATIC)),
+                  torch.tensor([t]))
+        inputs.append((*out[2:], s[keys.PREFERENCE][None]))
+    with torch.no_grad():
+        core = PolicyCore(policy.module[1], 6)
+        expected = torch.cat([core(*x) for x in inputs])
+    torch.testing.assert_close(torch.cat([load_exported(exported)(*x) for x in inputs]), expected, atol=1e-5, rtol=0)
+    torch.save({"inputs": inputs, "expected": expected}, tmp_path / "io.pt")
+    code = ("import sys, torch\n"
+            "io = torch.load('io.pt')\n"
+            f"m = torch.export.load({str(exported)!r}).module()\n"
+            "got = torch.cat([m(*x) for x in io['inputs']])\n"
+            "assert torch.allclose(got, io['expected'], atol=1e-5, rtol=0), (got, io['expected'])\n"
+            "bad = sorted(k for k in sys.modules if k.split('.')[0] in "
+            "('navidiff', 'hydra', 'omegaconf', 'tensordict', 'torchrl'))\n"
+            "assert not bad, bad\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120,
+                         env={"PATH": "/usr/bin:/bin"})
+    assert out.returncode == 0, out.stderr[-3000:]
+
+
+def test_port_hamiltonian_policy_runs_eagerly_but_does_not_export(tmp_path) -> None:
+    policy, config = _build(["model/ph=port_hamiltonian"])
+    planner = Planner(policy, config)
+    assert np.isfinite(planner.act([0.0, 0.0, 0.0, 0.0], [[1.0, 0.5], [2.0, -1.0]], goal=(3.0, 0.0))).all()
+    with pytest.raises(ExportError, match="port-Hamiltonian.*torch.autograd.grad.*Planner.from_checkpoint"):
+        export_policy(policy, make_example_inputs(6, 4), tmp_path / "ph.pt2")
+
+
+def test_bad_inputs_fail_with_the_field(gaussian, tmp_path) -> None:
+    planner = Planner(*gaussian)
+    with pytest.raises(ValueError, match="detections: expected shape"):
+        planner.act([0.0, 0.0, 0.0, 0.0], np.zeros((2, 6)), goal=(1.0, 0.0))
+    with pytest.raises(ValueError, match="robot_state"):
+        planner.act([0.0, 0.0], None, goal=(1.0, 0.0))
+    with pytest.raises(FileNotFoundError, match="nothing.pt"):
+        Planner.from_checkpoint(tmp_path / "nothing.pt")
+
+
+def test_ros2_node_help_runs_without_rclpy() -> None:
+    out = subprocess.run([sys.executable, "recipes/ros2_planner_node.py", "--help"], cwd=REPO_ROOT,
+                         capture_output=True, text=True, timeout=60, env={"PATH": "/usr/bin:/bin"})
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "rclpy" in out.stdout and "--checkpoint" in out.stdout
