@@ -1,4 +1,4 @@
-"""Learned reward: BT loss by hand, recovery of a known reward, early stopping, disagreement, features, relabelling."""
+"""Learned reward: BT loss, known-reward recovery, early stopping, disagreement, features, relabelling."""
 from __future__ import annotations
 
 import math
@@ -212,6 +212,9 @@ def test_action_rotated_into_goal_frame_and_normalised() -> None:
     torch.testing.assert_close(robot_frame, s[ACTION] / v_pref)
     with pytest.raises(ValueError, match="action_frame"):
         _feats(s, action_frame="body")
+    td = TensorDict(s, batch_size=[16])
+    with pytest.raises(KeyError, match="agent_is_static"):
+        RewardModel().features(td.exclude(AGENT_IS_STATIC))
 
 
 # --- relabelling --------------------------------------------------------------------------------
@@ -253,10 +256,11 @@ def test_relabel_lazy_tensor_storage_replay_buffer() -> None:
     _assert_relabelled(rb.storage[:], td, model, "world")
 
 
-def test_relabel_transform_in_env_matches_stored_robot_frame_actions() -> None:
+@pytest.mark.parametrize("env_frame, stored_frame", [("world", "robot"), ("executed", "executed")])
+def test_relabel_transform_in_env_matches_stored_transitions(env_frame: str, stored_frame: str) -> None:
     model = RewardModel(generator=torch.Generator().manual_seed(18))
     base = make_env(make_env_config(), batch_size=3, seed=0, transforms=False)
-    env = TransformedEnv(base, Compose(RobotCentricAction(), RewardRelabel(model, action_frame="world")))
+    env = TransformedEnv(base, Compose(RobotCentricAction(), RewardRelabel(model, action_frame=env_frame)))
     g = torch.Generator().manual_seed(19)
 
     def policy(td: TensorDict) -> TensorDict:
@@ -264,9 +268,16 @@ def test_relabel_transform_in_env_matches_stored_robot_frame_actions() -> None:
 
     rollout = env.rollout(4, policy, break_when_any_done=False)
     assert rollout[NEXT, REWARD].shape == (3, 4, 1)
-    # the env sees world-frame actions (after RobotCentricAction's inverse); the rollout stores robot-frame ones
-    want = model.predict(model.features(rollout, action_frame="robot")).unsqueeze(-1)
+    # the transform sees world-frame actions (after RobotCentricAction's inverse); the rollout stores
+    # robot-frame ones; "executed" reads ("next", ROBOT_STATE) velocities, as navidiff.rlhf.segments does
+    want = model.predict(model.features(rollout, action_frame=stored_frame)).unsqueeze(-1)
     torch.testing.assert_close(rollout[NEXT, REWARD], want, atol=1e-5, rtol=0)
+    relabelled = relabel_buffer(rollout.clone().reshape(-1), model, chunk=5, action_frame=stored_frame)
+    torch.testing.assert_close(relabelled[NEXT, REWARD], want.reshape(-1, 1), atol=1e-5, rtol=0)
+    if env_frame == "executed":
+        executed = rollout[NEXT, ROBOT_STATE][..., 2:4]
+        assert torch.equal(model.features(rollout, action_frame="executed"), model.features(
+            rollout.clone().set(ACTION, executed), action_frame="world"))
 
 
 def test_state_dict_roundtrip_and_config_check() -> None:

@@ -12,13 +12,14 @@ defaults:  # experiment=navistar plus both stage swaps and the RLHF stage
   - override /reward: preference  # teachers' true social reward = NaviSTAR's + preference terms
   - _self_  # fields below override
 experiment_name: navidiff  # run folder outputs/navidiff/seed<seed>, policy name in reports
-pretrain:  # PPO pre-training budget (NaviSTAR's batch shape, as experiment=navistar)
-  num_envs: 64  # envs per batch
+pretrain:  # PPO pre-training budget (as experiment=navistar)
+  num_envs: 32  # envs per batch
   rollout_steps: 50  # steps per env per iteration
-  total_frames: 2000000  # frames of pre-training
+  total_frames: 160000  # frames of pre-training
+  lr: 1.0e-3  # as experiment=navistar
 algo:  # the RLHF + SAC stage (conf/algo/rlhf.yaml; the PPO values above apply to `pretrain` only)
   num_envs: 32  # envs stepped together by the SAC collector
-  total_frames: 200000  # frames of RLHF + SAC fine-tuning
+  total_frames: 64000  # frames of RLHF + SAC fine-tuning (10 feedback rounds at the rlhf.yaml schedule)
 env:  # per-episode preferences so that I_C varies and the teachers' preference terms matter
   preference:  # drawn per episode (conf/env/navistar.yaml documents the fields)
     social_distance_range: [0.2, 0.6]  # m

@@ -1,6 +1,8 @@
 # @package _global_
-# NaviSTAR baseline: spatial-temporal transformer encoder + TanhNormal Gaussian head + PPO with NaviSTAR's
-# values, 10 ORCA humans, robot invisible (env=navistar, reward=navistar). Changes from NaviSTAR: docs/training.md.
+# NaviSTAR baseline: spatial-temporal transformer encoder + TanhNormal Gaussian head + PPO, 10 ORCA humans, robot
+# invisible (env=navistar, reward=navistar). CPU-sized: a small encoder, 32 envs, lr 1e-3 and 160k frames reach
+# > 90 % success at 10 humans in ~10 min on one CPU thread (docs/training.md); NaviSTAR's own sizes and PPO values
+# are one override away (model.encoder.d_model=128 ... algo.lr=4e-5 algo.total_frames=20000000).
 #   python recipes/train.py experiment=navistar
 defaults:  # groups of this experiment (applied after conf/config.yaml's defaults)
   - override /env: navistar  # NaviSTAR's circle crossing, R = 9 m
@@ -8,17 +10,29 @@ defaults:  # groups of this experiment (applied after conf/config.yaml's default
   - override /model/encoder: star  # spatial-temporal transformer
   - override /model/actor: gaussian  # TanhNormal head in the action box
   - override /model/critic: value  # V(s) with its own encoder
-  - override /algo: ppo  # NaviSTAR's PPO values (conf/algo/ppo.yaml)
+  - override /algo: ppo  # NaviSTAR's PPO values (conf/algo/ppo.yaml), budget below
 experiment_name: navistar  # run folder outputs/navistar/seed<seed>, policy name in reports
 env:  # the evaluated setting, spelled out
   num_humans: 10  # Table I's middle column; evaluation also runs 5 and 15
   human_policy: orca  # ORCA humans
   robot:  # the robot
     visible: false  # humans do not react to the robot
-algo:  # batch sizes for the batched env (PPO values stay NaviSTAR's)
-  num_envs: 64  # NaviSTAR: 50 processes; 64 x 50 = 3200 frames per iteration (NaviSTAR: 2500)
+model:  # CPU-sized encoder (NaviSTAR: d 128, 8 heads, FFN 1024, 2 spatial layers)
+  encoder:  # star encoder of actor and critic
+    d_model: 32  # token width
+    heads: 2  # attention heads
+    ffn: 64  # feed-forward width
+    spatial_layers: 1  # spatial block depth
+    temporal_layers: 1  # temporal block depth
+    fusion_layers: 1  # fusion block depth
+  critic:  # value head
+    hidden: [64, 64]  # value MLP
+algo:  # batch and budget (the PPO loss values stay NaviSTAR's: clip 0.2, 5 epochs, 2 minibatches, GAE 0.99 / 0.95)
+  num_envs: 32  # NaviSTAR: 50 processes; 32 x 50 = 1600 frames per iteration (NaviSTAR: 2500)
   rollout_steps: 50  # NaviSTAR num_steps
-  total_frames: 2000000  # 625 iterations (NaviSTAR: 20e6 steps)
+  total_frames: 160000  # 100 iterations (NaviSTAR: 20e6 steps)
+  lr: 1.0e-3  # NaviSTAR's 4e-5 needs millions of frames; 1e-3 (constant) learns in ~100 iterations here
 train:  # loop cadence
   checkpoint_every: 10  # iterations between checkpoints
-  eval_every: 25  # iterations between validations (50 episodes each)
+  eval_every: 25  # iterations between validations
+  eval_episodes: 50  # validation episodes

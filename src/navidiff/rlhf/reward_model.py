@@ -16,6 +16,7 @@ Preference convention: ``pref`` is the probability that the *right* segment is b
 from __future__ import annotations
 
 import copy
+import itertools
 import math
 from typing import Any
 
@@ -42,18 +43,16 @@ _SLOT = 7  # per neighbour: [px', py', vx', vy', radius, gap, present]
 
 
 def reward_feature_dim(k: int = 5) -> int:
-    """Width F of `reward_features`: robot 9 + (k humans + 1 static) x 7 + preference 3 + action 2 + absorbing 1."""
+    """Width F of `reward_features`: robot 9 + (k humans + 1 static) x 7 + preference 3 + action 2 + flag 1."""
     return ROBOT_RC_DIM + (k + 1) * _SLOT + 3 + 2 + 1
 
 
 def feature_layout(k: int = 5) -> dict[str, slice]:
     """Where each part sits in the last dim of `reward_features` (``humans`` holds k slots of 7)."""
-    sizes = {"robot": ROBOT_RC_DIM, "humans": k * _SLOT, "static": _SLOT, "preference": 3, "action": 2, "absorbing": 1}
-    out, start = {}, 0
-    for name, size in sizes.items():
-        out[name] = slice(start, start + size)
-        start += size
-    return out
+    sizes = {"robot": ROBOT_RC_DIM, "humans": k * _SLOT, "static": _SLOT, "preference": 3, "action": 2,
+             "absorbing": 1}
+    ends = list(itertools.accumulate(sizes.values()))
+    return {name: slice(end - size, end) for (name, size), end in zip(sizes.items(), ends)}
 
 
 def _nearest(agents_rc: Tensor, candidate: Tensor, k: int) -> Tensor:
@@ -63,26 +62,18 @@ def _nearest(agents_rc: Tensor, candidate: Tensor, k: int) -> Tensor:
     n = key.shape[-1]
     if n < k:  # fewer agent rows than slots: pad with never-chosen rows
         key = F.pad(key, (0, k - n), value=math.inf)
-        agents_rc, gap = F.pad(agents_rc, (0, 0, 0, k - n)), F.pad(gap, (0, k - n))
-    dist, idx = torch.topk(key, k, dim=-1, largest=False, sorted=True)
+        agents_rc = F.pad(agents_rc, (0, 0, 0, k - n))
+    dist, idx = torch.topk(key, k, dim=-1, largest=False, sorted=True)  # dist = gap, inf where absent
     rows = torch.gather(agents_rc, -2, idx.unsqueeze(-1).expand(*idx.shape, agents_rc.shape[-1]))
     present = torch.isfinite(dist).unsqueeze(-1)
-    slot = torch.cat([rows[..., 0:5], torch.gather(gap, -1, idx).unsqueeze(-1)], dim=-1)
+    slot = torch.cat([rows[..., 0:5], dist.unsqueeze(-1)], dim=-1)
     slot = torch.where(present, slot, torch.zeros_like(slot))  # absent slots are all zero
     return torch.cat([slot, present.to(slot.dtype)], dim=-1)
 
 
 def reward_features(
-    robot_state: Tensor,
-    agents: Tensor,
-    mask: Tensor,
-    is_static: Tensor,
-    preference: Tensor,
-    action: Tensor,
-    absorbing: Tensor | None = None,
-    k: int = 5,
-    use_heading: bool = True,
-    action_frame: str = "world",
+    robot_state: Tensor, agents: Tensor, mask: Tensor, is_static: Tensor, preference: Tensor, action: Tensor,
+    absorbing: Tensor | None = None, k: int = 5, use_heading: bool = True, action_frame: str = "world",
 ) -> Tensor:
     """Fixed-size reward-model input of one step, on any leading dims ``...``.
 
@@ -130,7 +121,7 @@ def features_from_td(
     td: TensorDictBase, k: int = 5, use_heading: bool = True, action_key: Any = ACTION,
     action_frame: str = "world", next_td: TensorDictBase | None = None,
 ) -> Tensor:
-    """`reward_features` of the root keys of ``td`` (segments (S, H) or transitions (B,)).
+    """`reward_features` of the root keys of ``td``: segments (S, H) or transitions (B,).
 
     ``ABSORBING`` is optional (absent: 0). ``action_frame`` is one of `ACTION_SOURCES`; "executed"
     ignores ``action_key`` and reads the velocity of ``next_td`` (default ``td["next"]``).
@@ -138,8 +129,8 @@ def features_from_td(
     if action_frame not in ACTION_SOURCES:
         raise ValueError(f"action_frame={action_frame!r}: allowed: {', '.join(ACTION_SOURCES)}")
     state = [ROBOT_STATE, AGENTS, AGENT_MASK, AGENT_IS_STATIC, PREFERENCE]
-    missing = [key for key in (*state, action_key) if td.get(key, None) is None and key != action_key
-               or key == action_key and action_frame != "executed" and td.get(key, None) is None]
+    needed = state if action_frame == "executed" else [*state, action_key]
+    missing = [key for key in needed if td.get(key, None) is None]
     if missing:
         raise KeyError(f"reward features need {state} and the action; missing from the tensordict: {missing}")
     if action_frame == "executed":
@@ -153,10 +144,14 @@ def features_from_td(
 
 
 class RewardEnsemble(nn.Module):
-    """B-Pref ``gen_net`` ensemble: ``features`` (..., F) -> per-member per-step rewards (..., members) in (-1, 1)."""
+    """B-Pref ``gen_net`` ensemble: features (..., F) -> per-member per-step rewards (..., members) in (-1, 1).
+
+    ``generator``: draws the initial weights (nn.Linear's default distribution); None = global RNG.
+    """
 
     def __init__(
-        self, in_dim: int, members: int = 3, hidden: int = 256, layers: int = 3, generator: torch.Generator | None = None
+        self, in_dim: int, members: int = 3, hidden: int = 256, layers: int = 3,
+        generator: torch.Generator | None = None,
     ) -> None:
         super().__init__()
         def mlp() -> nn.Sequential:
@@ -164,7 +159,7 @@ class RewardEnsemble(nn.Module):
             body = [m for a, b in zip(dims[:-1], dims[1:]) for m in (nn.Linear(a, b), nn.LeakyReLU())]
             return nn.Sequential(*body, nn.Linear(hidden, 1), nn.Tanh())
         self.members = nn.ModuleList(mlp() for _ in range(members))
-        if generator is not None:  # nn.Linear's default init, drawn from the given generator
+        if generator is not None:
             for lin in (m for m in self.modules() if isinstance(m, nn.Linear)):
                 bound = 1.0 / math.sqrt(lin.in_features)
                 nn.init.uniform_(lin.weight, -bound, bound, generator=generator)
@@ -221,9 +216,12 @@ class RewardModel:
         self.optimizer = torch.optim.Adam(self.ensemble.parameters(), lr=lr)
 
     # --- inference --------------------------------------------------------------------------------
-    def features(self, td: TensorDictBase, action_key: Any = ACTION, action_frame: str = "world") -> Tensor:
+    def features(
+        self, td: TensorDictBase, action_key: Any = ACTION, action_frame: str = "world",
+        next_td: TensorDictBase | None = None,
+    ) -> Tensor:
         """`features_from_td` with this model's ``k`` and ``use_heading``."""
-        return features_from_td(td, self.config["k"], self.config["use_heading"], action_key, action_frame)
+        return features_from_td(td, self.config["k"], self.config["use_heading"], action_key, action_frame, next_td)
 
     def _check(self, feats: Tensor) -> Tensor:
         if feats.shape[-1] != self.config["feature_dim"]:
@@ -286,8 +284,10 @@ class RewardModel:
                              f"{tuple(right.shape)}, {tuple(prefs.shape)}")
         if ((prefs < 0) | (prefs > 1)).any():
             raise ValueError("train: prefs must lie in [0, 1] (0 left better, 1 right better, 0.5 equal)")
-        g = generator if generator is not None else torch.Generator().manual_seed(0)
         n = prefs.shape[0]
+        if n < 1:
+            raise ValueError("train: no labelled pairs")
+        g = generator if generator is not None else torch.Generator().manual_seed(0)
         perm = torch.randperm(n, generator=g)
         n_val = min(max(int(round(n * val_fraction)), 1 if val_fraction > 0 else 0), n - 1)
         val_idx, train_idx = perm[:n_val], perm[n_val:]
@@ -325,11 +325,9 @@ class RewardModel:
                 best_state = copy.deepcopy(self.ensemble.state_dict())
             else:
                 since_best += 1
-            if score > target_acc:
-                hist["stop"] = "target"
-                break
-            if since_best >= patience:
-                hist["stop"] = "patience"
+            stop = "target" if score > target_acc else "patience" if since_best >= patience else None
+            if stop is not None:
+                hist["stop"] = stop
                 break
         self.ensemble.load_state_dict(best_state)
         return hist
@@ -343,7 +341,9 @@ class RewardModel:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         for name, value in state["config"].items():
             if name != "lr" and self.config.get(name) != value:
-                raise ValueError(f"reward-model checkpoint has {name}={value!r}, this model {self.config.get(name)!r}")
+                raise ValueError(
+                    f"reward-model checkpoint has {name}={value!r}, this model has {self.config.get(name)!r}"
+                )
         self.ensemble.load_state_dict(state["ensemble"])
         self.optimizer.load_state_dict(state["optimizer"])
 
@@ -356,39 +356,35 @@ class RewardModel:
         return model
 
 
-def _step_reward(model: RewardModel, td: TensorDictBase, action_key: Any, action_frame: str, like: Tensor | None) -> Tensor:
-    """Ensemble mean on the state before the action + the action, shaped and typed as ``like`` (else (..., 1))."""
-    r = model.predict(model.features(td, action_key, action_frame))
-    if like is None:
-        return r.unsqueeze(-1)
-    return r.reshape(like.shape).to(like.device, like.dtype)
-
-
 class RewardRelabel(Transform):
     """Learned reward as a transform: ``("next", REWARD)`` (B, 1) <- ensemble mean of the step features.
 
     Reads the root (pre-action) ``ROBOT_STATE``, ``AGENTS``, ``AGENT_MASK``, ``AGENT_IS_STATIC``,
-    ``PREFERENCE`` and ``action_key`` (optional root ``ABSORBING``). In a `TransformedEnv` it runs
-    after the inverse transforms, so behind `RobotCentricAction` the action it sees is world-frame
-    (``action_frame="world"``), while the stored ``ACTION`` is robot-frame (relabel those with
-    ``action_frame="robot"``). As a replay-buffer transform, `forward` relabels each sample.
+    ``PREFERENCE``, the action (``action_key`` in ``action_frame``, or the executed velocity of
+    ``("next", ROBOT_STATE)`` for "executed", the action of navidiff.rlhf.segments) and the optional
+    root ``ABSORBING``. In a `TransformedEnv` it runs after the inverse transforms, so behind
+    `RobotCentricAction` it sees a world-frame ``ACTION`` while the stored one is robot-frame.
+    `forward` (offline, or as a replay-buffer transform) relabels a batch of transitions.
     """
 
     def __init__(self, model: RewardModel, action_key: Any = ACTION, action_frame: str = "world") -> None:
-        if action_frame not in ACTION_FRAMES:
-            raise ValueError(f"action_frame={action_frame!r}: allowed: {', '.join(ACTION_FRAMES)}")
+        if action_frame not in ACTION_SOURCES:
+            raise ValueError(f"action_frame={action_frame!r}: allowed: {', '.join(ACTION_SOURCES)}")
         super().__init__(in_keys=[], out_keys=[])
         self.model, self.action_key, self.action_frame = model, action_key, action_frame
 
+    def reward(self, td: TensorDictBase, next_td: TensorDictBase, like: Tensor | None) -> Tensor:
+        """Ensemble mean of the step, shaped and typed as ``like`` (None: (..., 1))."""
+        r = self.model.predict(self.model.features(td, self.action_key, self.action_frame, next_td))
+        return r.unsqueeze(-1) if like is None else r.reshape(like.shape).to(like.device, like.dtype)
+
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        like = next_tensordict.get(REWARD, None)
-        next_tensordict.set(REWARD, _step_reward(self.model, tensordict, self.action_key, self.action_frame, like))
-        return next_tensordict
+        reward = self.reward(tensordict, next_tensordict, next_tensordict.get(REWARD, None))
+        return next_tensordict.set(REWARD, reward)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        like = tensordict.get((NEXT, REWARD), None)
-        tensordict.set((NEXT, REWARD), _step_reward(self.model, tensordict, self.action_key, self.action_frame, like))
-        return tensordict
+        nxt = tensordict.get(NEXT)
+        return tensordict.set((NEXT, REWARD), self.reward(tensordict, nxt, nxt.get(REWARD, None)))
 
 
 def relabel_buffer(
@@ -398,27 +394,27 @@ def relabel_buffer(
 
     ``buffer_or_td``: a TensorDict with the transitions along dim 0, or a torchrl replay buffer on a
     tensor storage (its ``storage`` is read and written directly: no buffer transforms, no change
-    to the cursor, the length or the sampler). Nothing but that reward changes. Returns the input.
+    to the cursor, the length or the sampler). Nothing but that reward changes. ``action_key`` and
+    ``action_frame`` as in `RewardRelabel`. Returns the input.
     """
     if chunk < 1:
         raise ValueError(f"relabel_buffer chunk={chunk}: must be >= 1")
-    key = (NEXT, REWARD)
+    relabel, key = RewardRelabel(model, action_key, action_frame), (NEXT, REWARD)
     if isinstance(buffer_or_td, TensorDictBase):
         td = buffer_or_td
         for start in range(0, td.shape[0], chunk):
-            sl = slice(start, start + chunk)
-            part = td[sl]
-            td.set_at_(key, _step_reward(model, part, action_key, action_frame, part.get(key)), sl)
+            part = td[start:start + chunk]
+            td.set_at_(key, relabel.reward(part, part.get(NEXT), part.get(key)), slice(start, start + chunk))
         return td
     storage = buffer_or_td.storage
     if len(storage) == 0:
         return buffer_or_td
     stored = storage[:]  # the filled rows, as views
     if not isinstance(stored, TensorDictBase):
-        raise TypeError(f"relabel_buffer needs a tensordict storage, got {type(storage).__name__} holding {type(stored).__name__}")
+        raise TypeError(f"relabel_buffer needs a tensordict storage, not {type(storage).__name__}")
     for start in range(0, stored.shape[0], chunk):
         sl = slice(start, min(start + chunk, stored.shape[0]))
         part = stored[sl]
-        reward = _step_reward(model, part, action_key, action_frame, part.get(key))
-        storage[sl] = part.empty().set(key, reward)  # Storage.__setitem__: set(set_cursor=False)
+        reward = relabel.reward(part, part.get(NEXT), part.get(key))
+        storage[sl] = part.empty().set(key, reward)  # Storage.__setitem__ = set(..., set_cursor=False)
     return buffer_or_td
