@@ -49,7 +49,8 @@ def main(cfg: DictConfig) -> None:
         print(f"stopped at iteration {result['iteration']} (train.max_iterations); "
               f"rerun the same command to continue. checkpoint: {run_dir / 'checkpoint.pt'}")
         return
-    print(f"policy: {run_dir / 'policy.pt'}")
+    if (run_dir / "policy.pt").exists():
+        print(f"policy: {run_dir / 'policy.pt'}")
     if (run_dir / "table.md").exists():
         print((run_dir / "table.md").read_text())
         print(f"report: {run_dir / 'metrics.json'}")

@@ -2,8 +2,12 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any, Iterable
+
+# two-sided 95 % Student-t quantiles t_{0.975, n-1} for n = 2 .. 10 seeds (more: the normal 1.96)
+_T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
 
 
 def _cell(summary: dict[str, Any] | None, name: str, scale: float) -> str:
@@ -16,13 +20,44 @@ def _cell(summary: dict[str, Any] | None, name: str, scale: float) -> str:
     return f"{value:.1f}"
 
 
+def _seed(result: dict[str, Any]) -> Any:
+    return (result.get("config") or {}).get("seed")
+
+
+def over_seeds(summaries: list[dict[str, Any]], name: str) -> dict[str, Any]:
+    """Mean over seeds of a per-seed metric with a 95 % Student-t interval across seeds (n >= 2)."""
+    values = [s[name] for s in summaries if s.get(name) is not None]
+    if not values:
+        return {name: None}
+    n, mean = len(values), sum(values) / len(values)
+    if n < 2:
+        return {name: mean, f"{name}_ci": None, "seeds": n}
+    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
+    half = _T975.get(n - 1, 1.96) * sd / math.sqrt(n)
+    return {name: mean, f"{name}_ci": [mean - half, mean + half], "seeds": n}
+
+
 def merge_by_policy(results: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One result per policy, first-seen order: runs of the same policy (e.g. a multirun over
-    ``env.num_humans``) have their settings merged; a later run overrides a repeated setting."""
+    """One result per policy, first-seen order.
+
+    Runs of the same policy are merged: different human counts (a multirun over
+    ``env.num_humans``) fill different settings; different seeds (``config.seed``) of one setting
+    are kept side by side in ``seeds[setting]`` (a later run of the same seed overrides), and
+    ``settings[setting]`` becomes their mean with a Student-t interval across seeds.
+    """
     merged: dict[str, dict[str, Any]] = {}
     for r in results:
-        m = merged.setdefault(r["policy"], {**r, "settings": {}})
-        m["settings"].update(r["settings"])
+        m = merged.setdefault(r["policy"], {**r, "settings": {}, "seeds": {}})
+        for h, summary in r["settings"].items():
+            m["seeds"].setdefault(h, {})[_seed(r)] = summary
+    for m in merged.values():
+        for h, per_seed in m["seeds"].items():
+            runs = list(per_seed.values())
+            if len(runs) == 1:
+                m["settings"][h] = runs[0]
+            else:
+                m["settings"][h] = {k: v for name in ("success_rate", "social_score", "collision_rate", "timeout_rate",
+                                                      "navigation_time") for k, v in over_seeds(runs, name).items()}
     return list(merged.values())
 
 
@@ -48,9 +83,16 @@ def table_markdown(results: Iterable[dict[str, Any]]) -> str:
         row += [_cell(s.get(str(h)), "social_score", 1.0) for h in humans]
         lines.append("| " + " | ".join(row) + " |")
     episodes = sorted({r.get("episodes_per_setting") for r in results})
+    seeds = sorted({len(v) for r in results for v in r.get("seeds", {}).values()})
     lines.append("")
-    lines.append(f"SR: success rate in %, SS: social score ({', '.join(versions)}), 95 % intervals "
-                 f"(Wilson for SR, bootstrap for SS); {'/'.join(map(str, episodes))} test episodes per setting.")
+    if seeds and max(seeds) > 1:
+        lines.append(f"SR: success rate in %, SS: social score ({', '.join(versions)}); mean over "
+                     f"{'/'.join(map(str, seeds))} seeds with a 95 % Student-t interval across seeds (rows with one "
+                     f"seed: Wilson / bootstrap over episodes); {'/'.join(map(str, episodes))} test episodes per "
+                     "setting and seed.")
+    else:
+        lines.append(f"SR: success rate in %, SS: social score ({', '.join(versions)}), 95 % intervals "
+                     f"(Wilson for SR, bootstrap for SS); {'/'.join(map(str, episodes))} test episodes per setting.")
     return "\n".join(lines) + "\n"
 
 

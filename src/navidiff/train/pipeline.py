@@ -3,6 +3,8 @@
 * ``ppo``: `navidiff.train.on_policy.run_ppo`.
 * ``sac``: `navidiff.train.off_policy.run_sac` (environment reward).
 * ``rlhf``: `navidiff.train.rlhf.run_rlhf` (SAC on a reward learned from preferences).
+* ``none``: no training; the non-learned ``cfg.policy`` (ORCA, social force, ...) is evaluated on
+  the test protocol into ``run_dir`` (Table I rows of the non-learned baselines).
 
 When the config has a ``pretrain`` node (an ``algo/ppo`` config, e.g. ``experiment=navidiff``), SAC /
 RLHF first run that PPO stage in ``<run_dir>/pretrain`` (its own checkpoint, resume and test
@@ -18,7 +20,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 __all__ = ["ALGORITHMS", "pretrain_config", "run_training"]
 
-ALGORITHMS = ("ppo", "sac", "rlhf")
+ALGORITHMS = ("ppo", "sac", "rlhf", "none")
 
 
 def pretrain_config(cfg: DictConfig) -> DictConfig:
@@ -31,6 +33,26 @@ def pretrain_config(cfg: DictConfig) -> DictConfig:
     return sub
 
 
+def evaluate_only(cfg: DictConfig) -> dict[str, Any]:
+    """``algo=none``: evaluates ``cfg.policy`` into ``run_dir`` (skipped when its metrics.json exists)."""
+    from navidiff.envs.factory import apply_threads, to_env_config
+    from navidiff.eval.evaluate import evaluate
+    from navidiff.policies.factory import make_policy
+
+    apply_threads(cfg)
+    run_dir = Path(cfg.run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    OmegaConf.save(cfg, run_dir / "config.yaml")
+    done = (run_dir / "metrics.json").exists()
+    result: dict[str, Any] = {"run_dir": str(run_dir), "iteration": 0, "iterations": 0, "frames": 0, "seconds": 0.0,
+                              "wall_seconds": 0.0, "fps": float("nan"), "resumed_from": 0, "finished": True,
+                              "last": {}, "validation": {}}
+    if not done:
+        policy = make_policy(cfg.policy, to_env_config(cfg.env).validate())
+        result["eval"] = evaluate(policy, cfg, run_dir, policy_name=str(cfg.experiment_name))
+    return result
+
+
 def run_training(cfg: DictConfig) -> dict[str, Any]:
     """Runs the training stage(s) of ``cfg``; returns the last stage's summary (``stages`` lists them all)."""
     name = cfg.algo.get("name")
@@ -40,6 +62,8 @@ def run_training(cfg: DictConfig) -> dict[str, Any]:
         from navidiff.train.on_policy import run_ppo
 
         return run_ppo(cfg)
+    if name == "none":
+        return evaluate_only(cfg)
     stages: list[dict[str, Any]] = []
     if cfg.get("pretrain"):
         from navidiff.train.on_policy import run_ppo
