@@ -35,3 +35,24 @@ def one_thread() -> Iterator[None]:
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+def encoder_inputs(seed: int = 0, history: int = 4, batch: tuple[int, ...] = (3,), n: int = 5,
+                   robot_dim: int = 9, agent_dim: int = 7) -> list["torch.Tensor"]:
+    """Random encoder inputs: robot (*b, T, 9), agents (*b, T, N, 7), mask, is_static (*b, T, N) (no T if history 0).
+
+    Slot 0 is a real agent everywhere, the last slot is padded in every frame, slot 2 is a static obstacle,
+    and (history > 1) one agent (dis)appears inside the window.
+    """
+    g = torch.Generator().manual_seed(seed)
+    t = (history,) if history else ()
+    robot = torch.randn(*batch, *t, robot_dim, generator=g)
+    agents = torch.randn(*batch, *t, n, agent_dim, generator=g)
+    mask = torch.rand(*batch, *t, n, generator=g) > 0.3
+    mask[..., 0] = True
+    mask[..., -1] = False
+    if history > 1:
+        mask[0, 1, 1] = ~mask[0, 1, 1]
+    static = torch.zeros_like(mask)
+    static[..., 2] = True
+    return [robot, agents, mask, static]

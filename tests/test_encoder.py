@@ -7,23 +7,13 @@ from torch import Tensor
 
 from navidiff.models.encoder import AttentionBlock, MLPEncoder, SpatialTemporalEncoder
 
+from conftest import encoder_inputs
+
 B, T, N, R, A = 3, 4, 5, 9, 7
 
 
 def _inputs(seed: int = 0, history: int = T, batch: tuple[int, ...] = (B,)) -> list[Tensor]:
-    """robot (*b, T, 9), agents (*b, T, N, 7), mask (*b, T, N), is_static (*b, T, N); T dims dropped if history 0."""
-    g = torch.Generator().manual_seed(seed)
-    t = (history,) if history else ()
-    robot = torch.randn(*batch, *t, R, generator=g)
-    agents = torch.randn(*batch, *t, N, A, generator=g)
-    mask = torch.rand(*batch, *t, N, generator=g) > 0.3
-    mask[..., 0] = True  # at least one real agent everywhere
-    mask[..., -1] = False  # and one padded slot in every frame
-    if history:
-        mask[0, 1, 1] = ~mask[0, 1, 1]  # an agent (dis)appearing inside the window
-    static = torch.zeros_like(mask)
-    static[..., 2] = True
-    return [robot, agents, mask, static]
+    return encoder_inputs(seed, history, batch, N, R, A)
 
 
 def _star(**kw: object) -> SpatialTemporalEncoder:

@@ -85,7 +85,7 @@ def _grad_norms(module: nn.Module, types: tuple[type, ...]) -> dict[str, float]:
 
 
 def test_ppo_update_reaches_encoder_ph_and_diffusion_with_the_eps_loss() -> None:
-    cfg, env, actor, critic = _setup("navidiff")
+    cfg, env, actor, critic = _setup("navidiff", "algo=ppo")  # the pre-training stage
     loss, gae = make_loss(cfg, actor, critic)
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
         batch = env.rollout(5, actor, break_when_any_done=False)

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 from tensordict.nn import TensorDictModule
 
 from navidiff import keys
@@ -31,7 +32,7 @@ from conftest import REPO_ROOT
 
 CONF = REPO_ROOT / "conf"
 GROUPS = {g: sorted(p.stem for p in (CONF / g).glob("*.yaml")) for g in ("algo", "logger", "experiment", "model/ph", "sweep")}
-SMALL = ["env=tiny", "env.num_humans=3", "algo.num_envs=4", "++algo.rollout_steps=5", "threads=1"]
+SMALL = ["env=tiny", "env.num_humans=3", "++algo.num_envs=4", "++algo.rollout_steps=5", "threads=1"]
 FRAME_KEYS = (keys.ROBOT_RC, keys.AGENTS_RC, keys.AGENT_MASK, keys.AGENT_IS_STATIC)
 
 
@@ -41,9 +42,10 @@ def _compose(overrides: list[str]):
 
 
 def test_groups_are_complete() -> None:
-    assert GROUPS == {"algo": ["ppo", "rlhf", "sac"], "logger": ["csv", "none", "wandb"], "model/ph": ["none", "port_hamiltonian"],
-                      "sweep": ["ablation"],
-                      "experiment": ["demo", "navidiff", "navistar", "navistar_diff", "navistar_ph"]}
+    assert GROUPS == {"algo": ["none", "ppo", "rlhf", "sac"], "logger": ["csv", "none", "wandb"], "model/ph": ["none", "port_hamiltonian"],
+                      "sweep": ["ablation", "table1"],
+                      "experiment": ["cadrl", "demo", "dsrnn", "navidiff", "navistar", "navistar_diff", "navistar_ph",
+                                     "orca", "rgl", "sarl", "social_force"]}
 
 
 def test_seed_streams_are_disjoint() -> None:
@@ -57,10 +59,19 @@ def test_every_option_composes_and_instantiates(option, tmp_path, monkeypatch) -
     group, name = option
     cfg = _compose([f"{group}={name}", *SMALL, f"run_dir={tmp_path}"])
     if group == "experiment":
-        assert cfg.experiment_name == name and cfg.model.encoder._target_.endswith("make_star_encoder")
+        encoder = name if name in ("cadrl", "sarl", "rgl", "dsrnn") else "star"
+        assert cfg.experiment_name == name and cfg.model.encoder._target_.endswith(f"make_{encoder}_encoder")
     torch.manual_seed(0)
     env = make_train_env(cfg)
     actor, critic = make_models(cfg, env)
+    if cfg.algo.name == "none":  # ORCA / social force rows: evaluation only, through the pipeline entry
+        from navidiff.train.pipeline import run_training
+
+        small = OmegaConf.merge(cfg, {"eval": {"episodes": 2, "humans": [2], "bootstrap": 5, "render_episodes": []}})
+        result = run_training(small)
+        metrics = json.loads((tmp_path / "metrics.json").read_text())
+        assert result["finished"] and metrics["episodes_per_setting"] == 2 and metrics["humans"] == [2]
+        return
     if cfg.algo.name != "ppo":  # SAC / RLHF: one off-policy update on a collected batch
         _sac_step(cfg, env, actor)
         return

@@ -17,14 +17,7 @@ env:  # the evaluated setting, spelled out
   human_policy: orca  # ORCA humans
   robot:  # the robot
     visible: false  # humans do not react to the robot
-model:  # CPU-sized encoder (NaviSTAR: d 128, 8 heads, FFN 1024, 2 spatial layers)
-  encoder:  # star encoder of actor and critic
-    d_model: 32  # token width
-    heads: 2  # attention heads
-    ffn: 64  # feed-forward width
-    spatial_layers: 1  # spatial block depth
-    temporal_layers: 1  # temporal block depth
-    fusion_layers: 1  # fusion block depth
+model:  # the star encoder at its CPU-sized defaults (conf/model/encoder/star.yaml; NaviSTAR: d 128, 8 heads, FFN 1024)
   critic:  # value head
     hidden: [64, 64]  # value MLP
 algo:  # batch and budget (the PPO loss values stay NaviSTAR's: clip 0.2, 5 epochs, 2 minibatches, GAE 0.99 / 0.95)

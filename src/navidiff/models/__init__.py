@@ -2,6 +2,10 @@
 policy / value heads and their config builders (docs/models.md)."""
 from __future__ import annotations
 
+from navidiff.models.baselines import (
+    CADRLEncoder, DSRNNEncoder, RGLEncoder, SARLEncoder, make_cadrl_encoder, make_dsrnn_encoder, make_rgl_encoder,
+    make_sarl_encoder,
+)
 from navidiff.models.condition import ConditionEncoder
 from navidiff.models.diffusion import LeapfrogHead, LinearBetaSchedule
 from navidiff.models.encoder import AttentionBlock, MLPEncoder, SpatialTemporalEncoder
@@ -27,6 +31,14 @@ from navidiff.models.port_hamiltonian import PortHamiltonianLayer
 from navidiff.models.stages import AnchoredGaussianHead, LeapfrogStage, PortHamiltonianStage, ScaleHead
 
 __all__ = [
+    "CADRLEncoder",
+    "DSRNNEncoder",
+    "RGLEncoder",
+    "SARLEncoder",
+    "make_cadrl_encoder",
+    "make_dsrnn_encoder",
+    "make_rgl_encoder",
+    "make_sarl_encoder",
     "AnchoredGaussianHead",
     "AttentionBlock",
     "BoxTanhNormal",
