@@ -284,3 +284,18 @@ def test_one_ppo_update_per_experiment(name: str) -> None:
     assert batch.numel() == 20 and stats and all(math.isfinite(v) for v in stats.values())
     unchanged = [k for k, p in loss.named_parameters() if torch.equal(p.detach(), before[k])]
     assert all(k.endswith("empty") for k in unchanged), unchanged  # CADRL's empty vector if every sample had a human
+
+
+@pytest.mark.parametrize("enc_name", [*NAMES, "star", "mlp"])
+def test_an_env_without_agent_slots_gives_robot_only_features(enc_name: str) -> None:
+    """N = 0 (no humans, no obstacles configured): every encoder returns finite robot-only features."""
+    from navidiff.models.factory import make_mlp_encoder, make_star_encoder
+
+    builders = {**BUILDERS, "star": make_star_encoder, "mlp": make_mlp_encoder}
+    torch.manual_seed(0)
+    enc = builders[enc_name](n_agents=0, robot_dim=R, agent_dim=A, history=T)
+    robot = torch.randn(B, T, R)
+    agents, mask = torch.zeros(B, T, 0, A), torch.zeros(B, T, 0, dtype=torch.bool)
+    agent_feat, robot_feat = enc(robot, agents, mask, mask)
+    assert agent_feat.shape == (B, 1, enc.d_model) and robot_feat.shape == (B, enc.d_model)
+    assert torch.isfinite(robot_feat).all() and torch.isfinite(agent_feat).all()

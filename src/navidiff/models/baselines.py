@@ -207,8 +207,8 @@ class DSRNNEncoder(nn.Module):
         g = robot.new_zeros(b, self.d_model)
         for k in range(t):  # loop over the (<= T) frames of the window, never over envs or agents
             u = self.temporal_rnn(x_t[:, k], u)
-            z = self.spatial_rnn(x_s[:, k].reshape(b * n, -1), z) * keep[:, k].reshape(b * n, 1)
-            z_k = z.view(b, n, -1)
+            z = self.spatial_rnn(x_s[:, k].reshape(b * n, x_s.shape[-1]), z) * keep[:, k].reshape(b * n, 1)
+            z_k = z.view(b, n, z.shape[-1])
             scores = torch.einsum("ba,bna->bn", self.query(u), self.key(z_k)) / math.sqrt(self.key.out_features)
             v = self.value(z_k) * keep[:, k]
             s = torch.einsum("bn,bnd->bd", masked_softmax(scores, mask[:, k]), v)

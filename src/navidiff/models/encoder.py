@@ -36,9 +36,10 @@ def as_frames(
         robot, agents, mask, is_static = (x.unsqueeze(len(batch)) for x in (robot, agents, mask, is_static))
     t, n = agents.shape[-3], agents.shape[-2]
     robot = robot.reshape(-1, t, robot.shape[-1])
-    mask = mask.reshape(-1, t, n).bool()
-    static = is_static.reshape(-1, t, n, 1).to(agents.dtype)
-    tokens = torch.cat([agents.reshape(-1, t, n, agents.shape[-1]), static], dim=-1)
+    b = robot.shape[0]  # explicit: with N = 0 agent slots a -1 in the reshapes below would be ambiguous
+    mask = mask.reshape(b, t, n).bool()
+    static = is_static.reshape(b, t, n, 1).to(agents.dtype)
+    tokens = torch.cat([agents.reshape(b, t, n, agents.shape[-1]), static], dim=-1)
     tokens = torch.where(mask.unsqueeze(-1), tokens, torch.zeros_like(tokens))
     return batch, robot, tokens, mask
 
