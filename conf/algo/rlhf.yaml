@@ -5,11 +5,13 @@ defaults:  # SAC's fields first
   - sac  # conf/algo/sac.yaml
   - _self_  # the fields below override / extend it
 name: rlhf  # algorithm name: recipes/train.py dispatches on it
+q_warmup_updates: 400  # Q-only updates first (SAC default 200): with 200 and actor_lr 1e-4 the PPO policy collapsed (docs/training.md)
+actor_lr: 1.0e-5  # conservative actor step on a fresh Q and a learned reward (SAC default 1e-4)
 segment_length: 20  # H, steps per segment (5 s); terminated episodes are padded with flagged absorbing steps
 seed_frames: 3200  # frames collected before the first feedback round (the actor's own PPO behaviour)
 num_interact: 6400  # frames between feedback rounds (PEBBLE num_interact)
 queries_per_round: 100  # labelled pairs per round (PEBBLE reward_batch)
-max_feedback: 600  # total labels; rounds stop after this many (PEBBLE max_feedback)
+max_feedback: 300  # total labels; rounds stop after this many (PEBBLE max_feedback)
 query_selection: disagreement  # uniform | disagreement (top ensemble std of P(right better) among candidates)
 candidate_factor: 10  # disagreement: candidates = candidate_factor x queries_per_round (PEBBLE large_batch)
 teacher: oracle  # oracle | mistake | noisy | skip | myopic | equal (B-Pref) | human (labels from the label store)

@@ -19,7 +19,7 @@ pretrain:  # PPO pre-training budget (as experiment=navistar)
   lr: 1.0e-3  # as experiment=navistar
 algo:  # the RLHF + SAC stage (conf/algo/rlhf.yaml; the PPO values above apply to `pretrain` only)
   num_envs: 32  # envs stepped together by the SAC collector
-  total_frames: 64000  # frames of RLHF + SAC fine-tuning (10 feedback rounds at the rlhf.yaml schedule)
+  total_frames: 32000  # frames of RLHF + SAC fine-tuning (3 feedback rounds x 100 labels at the rlhf.yaml schedule)
 env:  # per-episode preferences so that I_C varies and the teachers' preference terms matter
   preference:  # drawn per episode (conf/env/navistar.yaml documents the fields)
     social_distance_range: [0.2, 0.6]  # m
