@@ -7,6 +7,8 @@ from pathlib import Path
 from typing import Any, Iterable
 
 # two-sided 95 % Student-t quantiles t_{0.975, n-1} for n = 2 .. 10 seeds (more: the normal 1.96)
+_RANGE = {"success_rate": (0.0, 1.0), "collision_rate": (0.0, 1.0), "timeout_rate": (0.0, 1.0),
+          "social_score": (0.0, 100.0), "navigation_time": (0.0, math.inf)}
 _T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
 
 
@@ -34,7 +36,8 @@ def over_seeds(summaries: list[dict[str, Any]], name: str) -> dict[str, Any]:
         return {name: mean, f"{name}_ci": None, "seeds": n}
     sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
     half = _T975.get(n - 1, 1.96) * sd / math.sqrt(n)
-    return {name: mean, f"{name}_ci": [mean - half, mean + half], "seeds": n}
+    lo, hi = _RANGE.get(name, (-math.inf, math.inf))  # clipped to the metric's range
+    return {name: mean, f"{name}_ci": [max(lo, mean - half), min(hi, mean + half)], "seeds": n}
 
 
 def merge_by_policy(results: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
