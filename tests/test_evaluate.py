@@ -96,8 +96,8 @@ def test_table_merges_runs_and_marks_missing_settings(orca_run):
     seeds = [dict(result, config={"seed": k}, settings={"3": dict(s3, success_rate=v)})
              for k, v in enumerate((0.5, 0.7, 0.9))]
     row = [line for line in table_markdown(seeds).splitlines() if line.startswith("| orca")][0]
-    half = 4.303 * 0.2 / 3 ** 0.5  # t_{0.975, 2} x sd 0.2 / sqrt(3) = 0.4969
-    assert f"| 70.0 [{100 * (0.7 - half):.1f}, {100 * (0.7 + half):.1f}] |" in row
+    half = 4.303 * 0.2 / 3 ** 0.5  # t_{0.975, 2} x sd 0.2 / sqrt(3) = 0.4969; the upper end clips at 100 %
+    assert f"| 70.0 [{100 * (0.7 - half):.1f}, 100.0] |" in row
     assert "mean over 3 seeds" in table_markdown(seeds)
 
 
