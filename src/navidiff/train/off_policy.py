@@ -37,13 +37,12 @@ from tqdm import tqdm
 from navidiff import keys
 from navidiff.deploy.policy import make_deploy_policy
 from navidiff.envs.factory import apply_threads
-from navidiff.eval.evaluate import evaluate
 from navidiff.models.factory import encoder_in_keys, make_encoder, observation_sizes
 from navidiff.models.heads import make_mlp
-from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, load_checkpoint, warm_start
+from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, warm_start
 from navidiff.train.logging import make_logger
 from navidiff.train.on_policy import (
-    RESUME_KEYS, _check_seed, _mismatch, episode_stats, make_models, make_train_env, validate,
+    _check_seed, episode_stats, finish, load_resumable, make_models, make_train_env, validate_and_keep_best,
 )
 
 __all__ = ["QValueNet", "check_sac", "make_qvalue", "make_sac_loss", "run_sac"]
@@ -179,11 +178,7 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
              "logger": {}}
     ckpt_path = run_dir / "checkpoint.pt"
     if tr.resume and ckpt_path.exists():
-        ckpt = load_checkpoint(ckpt_path)
-        diff = [d for k in RESUME_KEYS for d in _mismatch({k: ckpt["config"].get(k)}, {k: config.get(k)})]
-        if diff:
-            raise ValueError(f"run_dir={str(run_dir)!r} holds a checkpoint of a different config ({', '.join(diff)} "
-                             "differ); pick another run_dir / experiment_name, or train.resume=false to start over")
+        ckpt = load_resumable(ckpt_path, config)
         loss.load_state_dict(ckpt["loss"])
         for name, opt in optims.items():
             opt.load_state_dict(ckpt["optimizer"][name])
@@ -253,14 +248,7 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
                    "seconds": round(state["seconds"], 3), "fps": batch.numel() / t_iter,
                    **episode_stats(batch), **{k: v / n_up for k, v in sums.items()}, **stats_fb}
             if tr.eval_every and (it % int(tr.eval_every) == 0 or it == n_iter):
-                actor.eval()
-                val = validate(deploy, cfg, int(tr.eval_episodes))
-                actor.train()
-                row.update({f"val_{k}": val[k] for k in ("success_rate", "collision_rate", "timeout_rate",
-                                                          "discounted_return", "navigation_time", "social_score")})
-                if val["success_rate"] is not None and val["success_rate"] > state["best_success"]:
-                    state["best_success"] = float(val["success_rate"])
-                    save_policy("policy_best.pt")
+                val = validate_and_keep_best(actor, deploy, cfg, state, row, save_policy)
             state["wall_seconds"] += time.perf_counter() - t_last
             row["wall_seconds"] = round(state["wall_seconds"], 3)
             logger.log(row, step=it)
@@ -280,12 +268,7 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
                               "resumed_from": start_iter, "wall_seconds": state["wall_seconds"],
                               "finished": state["iteration"] >= n_iter, "last": row, "validation": val,
                               "fps": state["frames"] / state["seconds"] if state["seconds"] else math.nan}
-    if result["finished"]:
-        save_policy("policy.pt")
-        if tr.final_eval and not (start_iter >= n_iter and (run_dir / "metrics.json").exists()):
-            actor.eval()
-            result["eval"] = evaluate(deploy, cfg, run_dir, policy_name=str(cfg.experiment_name),
-                                      progress=bool(tr.progress))
+    finish(result, actor, deploy, cfg, save_policy, start_iter >= n_iter)
     logger.close()
     env.close()
     return result

@@ -163,6 +163,43 @@ def _mismatch(old: Any, new: Any, prefix: str = "") -> list[str]:
     return [] if old == new else [prefix.rstrip(".")]
 
 
+def load_resumable(ckpt_path: Path, config: dict[str, Any]) -> dict[str, Any]:
+    """The checkpoint at ``ckpt_path``; raises naming the fields when it belongs to another config (`RESUME_KEYS`)."""
+    ckpt = load_checkpoint(ckpt_path)
+    diff = [d for k in RESUME_KEYS for d in _mismatch({k: ckpt["config"].get(k)}, {k: config.get(k)})]
+    if diff:
+        raise ValueError(f"run_dir={str(ckpt_path.parent)!r} holds a checkpoint of a different config "
+                         f"({', '.join(diff)} differ); pick another run_dir / experiment_name, or train.resume=false "
+                         "to start over")
+    return ckpt
+
+
+def validate_and_keep_best(actor: TensorDictModule, deploy: TensorDictModule, cfg: DictConfig, state: dict[str, Any],
+                           row: dict[str, Any], save_policy: Any) -> dict[str, Any]:
+    """Validation of the deterministic policy into ``row`` (``val_*``); a new best is saved as policy_best.pt."""
+    actor.eval()
+    val = validate(deploy, cfg, int(cfg.train.eval_episodes))
+    actor.train()
+    row.update({f"val_{k}": val[k] for k in ("success_rate", "collision_rate", "timeout_rate", "discounted_return",
+                                              "navigation_time", "social_score")})
+    if val["success_rate"] is not None and val["success_rate"] > state["best_success"]:
+        state["best_success"] = float(val["success_rate"])
+        save_policy("policy_best.pt")
+    return val
+
+
+def finish(result: dict[str, Any], actor: TensorDictModule, deploy: TensorDictModule, cfg: DictConfig,
+           save_policy: Any, was_finished: bool) -> None:
+    """A finished run: policy.pt, then the test evaluation (skipped when a finished run already has metrics.json)."""
+    if not result["finished"]:
+        return
+    save_policy("policy.pt")
+    if cfg.train.final_eval and not (was_finished and (Path(cfg.run_dir) / "metrics.json").exists()):
+        actor.eval()
+        result["eval"] = evaluate(deploy, cfg, Path(cfg.run_dir), policy_name=str(cfg.experiment_name),
+                                  progress=bool(cfg.train.progress))
+
+
 def _check_seed(cfg: DictConfig) -> int:
     seed = cfg.seed
     if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < VALIDATION_SEED_BASE:
@@ -191,11 +228,7 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
     state = {"iteration": 0, "frames": 0, "best_success": -1.0, "seconds": 0.0, "wall_seconds": 0.0, "logger": {}}
     ckpt_path = run_dir / "checkpoint.pt"
     if tr.resume and ckpt_path.exists():
-        ckpt = load_checkpoint(ckpt_path)
-        diff = [d for k in RESUME_KEYS for d in _mismatch({k: ckpt["config"].get(k)}, {k: config.get(k)})]
-        if diff:
-            raise ValueError(f"run_dir={str(run_dir)!r} holds a checkpoint of a different config ({', '.join(diff)} "
-                             "differ); pick another run_dir / experiment_name, or train.resume=false to start over")
+        ckpt = load_resumable(ckpt_path, config)
         actor.load_state_dict(ckpt["actor"])
         critic.load_state_dict(ckpt["critic"])
         optim.load_state_dict(ckpt["optimizer"])
@@ -247,14 +280,7 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
                    "fps": batch.numel() / t_iter, "collect_fps": batch.numel() / max(t_collect, 1e-9),
                    "lr": optim.param_groups[0]["lr"], **episode_stats(batch), **losses}
             if tr.eval_every and (it % int(tr.eval_every) == 0 or it == n_iter):
-                actor.eval()
-                val = validate(deploy, cfg, int(tr.eval_episodes))
-                actor.train()
-                row.update({f"val_{k}": val[k] for k in ("success_rate", "collision_rate", "timeout_rate",
-                                                          "discounted_return", "navigation_time", "social_score")})
-                if val["success_rate"] is not None and val["success_rate"] > state["best_success"]:
-                    state["best_success"] = float(val["success_rate"])
-                    save_policy("policy_best.pt")
+                val = validate_and_keep_best(actor, deploy, cfg, state, row, save_policy)
             state["wall_seconds"] += time.perf_counter() - t_last
             row["wall_seconds"] = round(state["wall_seconds"], 3)
             logger.log(row, step=it)
@@ -275,12 +301,7 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
                               "wall_seconds": state["wall_seconds"],
                               "finished": state["iteration"] >= n_iter, "last": row, "validation": val,
                               "fps": state["frames"] / state["seconds"] if state["seconds"] else math.nan}
-    if result["finished"]:
-        save_policy("policy.pt")
-        if tr.final_eval and not (start_iter >= n_iter and (run_dir / "metrics.json").exists()):
-            actor.eval()
-            result["eval"] = evaluate(deploy, cfg, run_dir, policy_name=str(cfg.experiment_name),
-                                      progress=bool(tr.progress))
+    finish(result, actor, deploy, cfg, save_policy, start_iter >= n_iter)
     logger.close()
     env.close()
     return result
