@@ -42,7 +42,8 @@ from navidiff.models.heads import make_mlp
 from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, warm_start
 from navidiff.train.logging import make_logger
 from navidiff.train.on_policy import (
-    _check_seed, episode_stats, finish, load_resumable, make_models, make_train_env, validate_and_keep_best,
+    _check_seed, checkpoint_or_stop, episode_stats, finish, load_resumable, make_models, make_train_env, run_summary,
+    validate_and_keep_best,
 )
 
 __all__ = ["QValueNet", "check_sac", "make_qvalue", "make_sac_loss", "run_sac"]
@@ -255,19 +256,12 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
             bar.update(batch.numel())
             bar.set_postfix(fps=f"{row['fps']:.0f}", success=f"{row.get('success_rate', math.nan):.2f}",
                             refresh=False)
-            stopped = tr.max_iterations is not None and it - start_iter >= int(tr.max_iterations) and it < n_iter
-            if it == n_iter or stopped or (tr.checkpoint_every and it % int(tr.checkpoint_every) == 0):
-                save_checkpoint()
-            if stopped:
+            if checkpoint_or_stop(tr, it, start_iter, n_iter, save_checkpoint):
                 break
             t_last = time.perf_counter()
         bar.close()
         collector.shutdown()
-    result: dict[str, Any] = {"run_dir": str(run_dir), "iteration": state["iteration"], "iterations": n_iter,
-                              "frames": state["frames"], "updates": state["updates"], "seconds": state["seconds"],
-                              "resumed_from": start_iter, "wall_seconds": state["wall_seconds"],
-                              "finished": state["iteration"] >= n_iter, "last": row, "validation": val,
-                              "fps": state["frames"] / state["seconds"] if state["seconds"] else math.nan}
+    result = run_summary(run_dir, state, n_iter, start_iter, row, val)
     finish(result, actor, deploy, cfg, save_policy, start_iter >= n_iter)
     logger.close()
     env.close()

@@ -188,6 +188,28 @@ def validate_and_keep_best(actor: TensorDictModule, deploy: TensorDictModule, cf
     return val
 
 
+def checkpoint_or_stop(tr: DictConfig, it: int, start_iter: int, n_iter: int, save_checkpoint: Any) -> bool:
+    """End of iteration ``it``: checkpoint every ``train.checkpoint_every``, at the end and at a
+    ``train.max_iterations`` stop; returns True when this invocation stops here."""
+    stopped = tr.max_iterations is not None and it - start_iter >= int(tr.max_iterations) and it < n_iter
+    if it == n_iter or stopped or (tr.checkpoint_every and it % int(tr.checkpoint_every) == 0):
+        save_checkpoint()
+    return bool(stopped)
+
+
+def run_summary(run_dir: Path, state: dict[str, Any], n_iter: int, start_iter: int, row: dict[str, Any],
+                val: dict[str, Any]) -> dict[str, Any]:
+    """The dict a trainer returns (recipes/train.py prints it); ``updates`` when the state counts them."""
+    out: dict[str, Any] = {"run_dir": str(run_dir), "iteration": state["iteration"], "iterations": n_iter,
+                           "frames": state["frames"], "seconds": state["seconds"], "resumed_from": start_iter,
+                           "wall_seconds": state["wall_seconds"], "finished": state["iteration"] >= n_iter,
+                           "last": row, "validation": val,
+                           "fps": state["frames"] / state["seconds"] if state["seconds"] else math.nan}
+    if "updates" in state:
+        out["updates"] = state["updates"]
+    return out
+
+
 def finish(result: dict[str, Any], actor: TensorDictModule, deploy: TensorDictModule, cfg: DictConfig,
            save_policy: Any, was_finished: bool) -> None:
     """A finished run: policy.pt, then the test evaluation (skipped when a finished run already has metrics.json)."""
@@ -288,19 +310,12 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
             best = f"{state['best_success']:.2f}" if state["best_success"] >= 0 else "-"
             bar.set_postfix(fps=f"{row['fps']:.0f}", success=f"{row['success_rate']:.2f}",
                             ret=f"{row['episode_return']:.2f}", best_val=best, refresh=False)
-            stopped = tr.max_iterations is not None and it - start_iter >= int(tr.max_iterations) and it < n_iter
-            if it == n_iter or stopped or (tr.checkpoint_every and it % int(tr.checkpoint_every) == 0):
-                save_checkpoint()
-            if stopped:
+            if checkpoint_or_stop(tr, it, start_iter, n_iter, save_checkpoint):
                 break
             t_last = time.perf_counter()
         bar.close()
         collector.shutdown()
-    result: dict[str, Any] = {"run_dir": str(run_dir), "iteration": state["iteration"], "iterations": n_iter,
-                              "frames": state["frames"], "seconds": state["seconds"], "resumed_from": start_iter,
-                              "wall_seconds": state["wall_seconds"],
-                              "finished": state["iteration"] >= n_iter, "last": row, "validation": val,
-                              "fps": state["frames"] / state["seconds"] if state["seconds"] else math.nan}
+    result = run_summary(run_dir, state, n_iter, start_iter, row, val)
     finish(result, actor, deploy, cfg, save_policy, start_iter >= n_iter)
     logger.close()
     env.close()
