@@ -1,13 +1,17 @@
 """Merge evaluation runs into the paper's Table I.
 
-    python recipes/table.py RUN_DIR [RUN_DIR ...] [--out table.md] [--chart chart.png]
+    python recipes/table.py RUN_DIR [RUN_DIR ...] [--out table.md] [--chart chart.png] [--partial]
+    python recipes/table.py outputs/table1/*/seed* --out outputs/table1/table.md --chart outputs/table1/fig3.png
 
-Each argument is a run folder holding metrics.json (or the file itself); one row per run.
+Each argument is a run folder holding metrics.json (or the file itself). Runs of one policy (seeds,
+human counts) merge into one row, in Table I's order; a second table says how each method was
+trained (read from the run folders' train.csv and config.yaml) and its wall-clock.
 ``--chart`` also draws the outcome rates and social score of every run and setting (Fig. 3).
 """
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from navidiff.eval.render import bar_chart
@@ -19,8 +23,12 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("runs", nargs="+", help="run folders or metrics.json files")
     p.add_argument("--out", type=Path, default=None, help="also write the table to this file")
     p.add_argument("--chart", type=Path, default=None, help="also write a bar chart PNG here")
+    p.add_argument("--partial", action="store_true", help="skip run folders without metrics.json (still running)")
     a = p.parse_args(argv)
-    results = load_results(a.runs)
+    results = load_results(a.runs, partial=a.partial)
+    skipped = len(a.runs) - len(results)
+    if skipped:
+        print(f"skipped {skipped} run folder(s) without metrics.json", file=sys.stderr)
     table = table_markdown(results)
     print(table)
     if a.out is not None:

@@ -131,3 +131,39 @@ def test_checkpoint_policy_evaluates_like_the_module(orca_run, tmp_path):
     torch.save({"weights": 1}, tmp_path / "bad.pt")
     with pytest.raises(TypeError, match="bad.pt"):
         load_policy(tmp_path / "bad.pt")
+
+
+def _fake_stage(folder, algo: str, frames: int, seconds: float) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "config.yaml").write_text(f"algo:\n  name: {algo}\n")
+    (folder / "train.csv").write_text("iteration,frames,wall_seconds\n1,1600,1.5\n"
+                                      f"2,{frames},{seconds}\n")
+
+
+def test_table_orders_methods_and_states_their_training(orca_run, tmp_path):
+    _, out, result = orca_run
+    runs = {}
+    for name, seed in (("navidiff", 0), ("navidiff", 1), ("mine", 0), ("orca", 0)):
+        run = tmp_path / name / f"seed{seed}"
+        run.mkdir(parents=True)
+        (run / "metrics.json").write_text(json.dumps(dict(result, policy=name, seconds=10.0 + 2 * seed,
+                                                          config=dict(result["config"], seed=seed))))
+        runs[name, seed] = run
+    for seed, (pre_s, rl_s) in enumerate(((100.0, 50.0), (300.0, 70.0))):  # PPO pre-training then RLHF
+        _fake_stage(runs["navidiff", seed] / "pretrain", "ppo", 160000, pre_s)
+        _fake_stage(runs["navidiff", seed], "rlhf", 32000, rl_s)
+    _fake_stage(runs["mine", 0], "ppo", 8000, 12.0)
+    (tmp_path / "running" / "seed0").mkdir(parents=True)  # a sweep job without metrics.json yet
+    paths = [runs["navidiff", 0], runs["mine", 0], runs["orca", 0], runs["navidiff", 1], tmp_path / "running" / "seed0"]
+    with pytest.raises(FileNotFoundError, match="--partial"):
+        load_results(paths)
+    results = load_results(paths, partial=True)
+    assert len(results) == 4
+    assert results[0]["budget"] == {"label": "PPO 160k → RLHF + SAC 32k", "train_seconds": 150.0, "test_seconds": 10.0}
+    assert results[2]["budget"]["label"] == "not trained" and results[2]["budget"]["train_seconds"] == 0.0
+    table = table_markdown(results)
+    main_rows = [line.split(" | ")[0] for line in table.split("\n\n")[0].splitlines()[2:]]
+    assert main_rows == ["| orca", "| navidiff", "| mine"]  # Table I order first, then others as given
+    # training 100 + 50 and 300 + 70 s: mean 260 over [150, 370]; test 10 and 12 s
+    assert "| navidiff | PPO 160k → RLHF + SAC 32k | 2 | 260 [150, 370] | 11 |" in table
+    assert "| mine | PPO 8k | 1 | 12 [12, 12] | 10 |" in table and "| orca | not trained | 1 | – | 10 |" in table

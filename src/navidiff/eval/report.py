@@ -1,14 +1,20 @@
 """Tables of evaluation results: the paper's Table I layout from metrics.json files."""
 from __future__ import annotations
 
+import csv
 import json
 import math
 from pathlib import Path
 from typing import Any, Iterable
 
+import yaml
+
 # two-sided 95 % Student-t quantiles t_{0.975, n-1} for n = 2 .. 10 seeds (more: the normal 1.96)
 _RANGE = {"success_rate": (0.0, 1.0), "collision_rate": (0.0, 1.0), "timeout_rate": (0.0, 1.0),
           "social_score": (0.0, 100.0), "navigation_time": (0.0, math.inf)}
+# Table I's row order (the sweep's methods); other policies follow in first-seen order
+TABLE1_ORDER = ("orca", "social_force", "cadrl", "sarl", "rgl", "dsrnn", "navistar", "navistar_ph", "navistar_diff",
+                "navidiff")
 _T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
 
 
@@ -50,9 +56,11 @@ def merge_by_policy(results: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
     """
     merged: dict[str, dict[str, Any]] = {}
     for r in results:
-        m = merged.setdefault(r["policy"], {**r, "settings": {}, "seeds": {}})
+        m = merged.setdefault(r["policy"], {**r, "settings": {}, "seeds": {}, "budgets": {}})
         for h, summary in r["settings"].items():
             m["seeds"].setdefault(h, {})[_seed(r)] = summary
+        if r.get("budget") is not None:
+            m["budgets"][_seed(r)] = r["budget"]
     for m in merged.values():
         for h, per_seed in m["seeds"].items():
             runs = list(per_seed.values())
@@ -61,7 +69,8 @@ def merge_by_policy(results: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
             else:
                 m["settings"][h] = {k: v for name in ("success_rate", "social_score", "collision_rate", "timeout_rate",
                                                       "navigation_time") for k, v in over_seeds(runs, name).items()}
-    return list(merged.values())
+    rank = {name: i for i, name in enumerate(TABLE1_ORDER)}
+    return sorted(merged.values(), key=lambda m: rank.get(m["policy"], len(rank)))  # stable: others keep their order
 
 
 def table_markdown(results: Iterable[dict[str, Any]]) -> str:
@@ -96,16 +105,74 @@ def table_markdown(results: Iterable[dict[str, Any]]) -> str:
     else:
         lines.append(f"SR: success rate in %, SS: social score ({', '.join(versions)}), 95 % intervals "
                      f"(Wilson for SR, bootstrap for SS); {'/'.join(map(str, episodes))} test episodes per setting.")
+    if any(r["budgets"] for r in results):
+        lines += ["", *budget_markdown(results)]
     return "\n".join(lines) + "\n"
 
 
-def load_results(paths: Iterable[str | Path]) -> list[dict[str, Any]]:
-    """Read metrics.json files (a run folder or the file itself); a missing one raises naming it."""
+_ALGO = {"ppo": "PPO", "sac": "SAC", "rlhf": "RLHF + SAC"}
+
+
+def _stage(folder: Path) -> dict[str, Any] | None:
+    """One training stage of a run folder: its algorithm, frames and wall-clock from train.csv and config.yaml."""
+    log, conf = folder / "train.csv", folder / "config.yaml"
+    if not log.exists():
+        return None
+    with log.open() as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return None
+    algo = ((yaml.safe_load(conf.read_text()) or {}).get("algo") or {}).get("name") if conf.exists() else None
+    return {"algo": _ALGO.get(algo, algo or "?"), "frames": int(float(rows[-1]["frames"])),
+            "seconds": float(rows[-1]["wall_seconds"])}
+
+
+def run_budget(run_dir: str | Path, result: dict[str, Any]) -> dict[str, Any]:
+    """How a run's policy was obtained and what it cost: stages, training and test wall-clock seconds.
+
+    The training stages are the run folder's ``pretrain/`` (when present) then the folder itself, each
+    read from its ``train.csv`` (last ``frames`` and ``wall_seconds``) and ``config.yaml`` (``algo.name``);
+    a folder without ``train.csv`` holds a policy that was evaluated without training.
+    """
+    run_dir = Path(run_dir)
+    stages = [s for s in (_stage(run_dir / "pretrain"), _stage(run_dir)) if s is not None]
+    label = " → ".join(f"{s['algo']} {s['frames'] / 1000:g}k" for s in stages) or "not trained"
+    return {"label": label, "train_seconds": sum(s["seconds"] for s in stages),
+            "test_seconds": float(result.get("seconds") or 0.0)}
+
+
+def budget_markdown(results: list[dict[str, Any]]) -> list[str]:
+    """The training table beside Table I: how each method was trained and its wall-clock over seeds."""
+    lines = ["| Method | Trained with (frames) | Seeds | Training s, mean [min, max] | Test s, mean |",
+             "|---|---|---|---|---|"]
+    for r in results:
+        b = list(r["budgets"].values())
+        if not b:
+            continue
+        labels = " / ".join(sorted({x["label"] for x in b}))
+        train = [x["train_seconds"] for x in b]
+        cost = "–" if max(train) == 0 else f"{sum(train) / len(b):.0f} [{min(train):.0f}, {max(train):.0f}]"
+        test = sum(x["test_seconds"] for x in b) / len(b)
+        lines.append(f"| {r['policy']} | {labels} | {len(b)} | {cost} | {test:.0f} |")
+    lines += ["", "Wall-clock as logged by each run (train.csv `wall_seconds`, pre-training included; test: the "
+              "evaluation of metrics.json), on whatever machine and load the run had."]
+    return lines
+
+
+def load_results(paths: Iterable[str | Path], partial: bool = False) -> list[dict[str, Any]]:
+    """Read metrics.json files (a run folder or the file itself), each with its ``budget`` (:func:`run_budget`).
+
+    A missing file raises naming it, unless ``partial`` (a sweep still running), where it is skipped.
+    """
     out = []
     for p in paths:
         p = Path(p)
         f = p / "metrics.json" if p.is_dir() else p
         if not f.exists():
-            raise FileNotFoundError(f"no metrics.json at {f}")
-        out.append(json.loads(f.read_text()))
+            if partial:
+                continue
+            raise FileNotFoundError(f"no metrics.json at {f} (a run still in progress? --partial skips those)")
+        result = json.loads(f.read_text())
+        result["budget"] = run_budget(f.parent, result)
+        out.append(result)
     return out
