@@ -153,17 +153,20 @@ def test_table_orders_methods_and_states_their_training(orca_run, tmp_path):
         _fake_stage(runs["navidiff", seed] / "pretrain", "ppo", 160000, pre_s)
         _fake_stage(runs["navidiff", seed], "rlhf", 32000, rl_s)
     _fake_stage(runs["mine", 0], "ppo", 8000, 12.0)
+    (runs["navidiff", 0] / "pretrain" / "metrics.json").write_text(json.dumps(dict(result, policy="navidiff", seconds=10.0)))
     (tmp_path / "running" / "seed0").mkdir(parents=True)  # a sweep job without metrics.json yet
-    paths = [runs["navidiff", 0], runs["mine", 0], runs["orca", 0], runs["navidiff", 1], tmp_path / "running" / "seed0"]
+    paths = [runs["navidiff", 0], runs["mine", 0], runs["navidiff", 0] / "pretrain", runs["orca", 0],
+             runs["navidiff", 1], tmp_path / "running" / "seed0"]
     with pytest.raises(FileNotFoundError, match="--partial"):
         load_results(paths)
     results = load_results(paths, partial=True)
-    assert len(results) == 4
+    assert len(results) == 5 and results[2]["policy"] == "navidiff (pre-training)"
+    assert results[2]["budget"] == {"label": "PPO 160k", "train_seconds": 100.0, "test_seconds": 10.0}
     assert results[0]["budget"] == {"label": "PPO 160k → RLHF + SAC 32k", "train_seconds": 150.0, "test_seconds": 10.0}
-    assert results[2]["budget"]["label"] == "not trained" and results[2]["budget"]["train_seconds"] == 0.0
+    assert results[3]["budget"]["label"] == "not trained" and results[3]["budget"]["train_seconds"] == 0.0
     table = table_markdown(results)
     main_rows = [line.split(" | ")[0] for line in table.split("\n\n")[0].splitlines()[2:]]
-    assert main_rows == ["| orca", "| navidiff", "| mine"]  # Table I order first, then others as given
+    assert main_rows == ["| orca", "| navidiff", "| mine", "| navidiff (pre-training)"]  # Table I order first, then others as given
     # training 100 + 50 and 300 + 70 s: mean 260 over [150, 370]; test 10 and 12 s
     assert "| navidiff | PPO 160k → RLHF + SAC 32k | 2 | 260 [150, 370] | 11 |" in table
     assert "| mine | PPO 8k | 1 | 12 [12, 12] | 10 |" in table and "| orca | not trained | 1 | – | 10 |" in table

@@ -3,7 +3,7 @@
 # conditions (conf/experiment/navistar.yaml's setting and budget), 3 seeds, each evaluated at 5 / 10 / 15 humans.
 #   python recipes/train.py -m sweep=table1                                        # 10 methods x 3 seeds, sequential
 #   python recipes/train.py -m sweep=table1 hydra/launcher=submitit_slurm           # the same on a Slurm cluster
-#   python recipes/table.py outputs/table1/*/seed* --out outputs/table1/table.md --chart outputs/table1/fig3.png
+#   python recipes/table.py outputs/table1/*/seed* outputs/table1/navidiff/seed*/pretrain --out outputs/table1/table.md --chart outputs/table1/fig3.png
 # Learned methods train at 10 humans (env.num_humans) and are tested at eval.humans; every run keeps its
 # config.yaml beside its metrics.json. NaviDIFF runs its full pipeline (PPO pre-training, then RLHF + SAC).
 output_dir: outputs/table1  # run folders outputs/table1/<experiment>/seed<seed>

@@ -162,7 +162,8 @@ def budget_markdown(results: list[dict[str, Any]]) -> list[str]:
 def load_results(paths: Iterable[str | Path], partial: bool = False) -> list[dict[str, Any]]:
     """Read metrics.json files (a run folder or the file itself), each with its ``budget`` (:func:`run_budget`).
 
-    A missing file raises naming it, unless ``partial`` (a sweep still running), where it is skipped.
+    A ``pretrain/`` folder (the PPO stage of a pipeline, docs/training.md) becomes the row
+    ``<policy> (pre-training)``. A missing file raises naming it, unless ``partial`` (a sweep still running), where it is skipped.
     """
     out = []
     for p in paths:
@@ -173,6 +174,8 @@ def load_results(paths: Iterable[str | Path], partial: bool = False) -> list[dic
                 continue
             raise FileNotFoundError(f"no metrics.json at {f} (a run still in progress? --partial skips those)")
         result = json.loads(f.read_text())
+        if f.parent.name == "pretrain":  # a pipeline's first stage is a row of its own (the "before" row)
+            result["policy"] = f"{result['policy']} (pre-training)"
         result["budget"] = run_budget(f.parent, result)
         out.append(result)
     return out
