@@ -1,11 +1,12 @@
 """Merge evaluation runs into the paper's Table I.
 
-    python recipes/table.py RUN_DIR [RUN_DIR ...] [--out table.md] [--chart chart.png] [--partial]
+    python recipes/table.py RUN_DIR [RUN_DIR ...] [--out table.md] [--chart fig3.png [--chart-humans 10]] [--partial]
     python recipes/table.py outputs/table1/*/seed* --out outputs/table1/table.md --chart outputs/table1/fig3.png
 
 Each argument is a run folder holding metrics.json (or the file itself). Runs of one policy (seeds,
 human counts) merge into one row, in Table I's order; a second table says how each method was
-trained (read from the run folders' train.csv and config.yaml) and its wall-clock.
+trained (read from the run folders' train.csv and config.yaml) and its wall-clock. ``--chart``
+draws Fig. 3 for one human count: success / collision / timeout rate and social score per method.
 ``--chart`` also draws the outcome rates and social score of every run and setting (Fig. 3).
 """
 from __future__ import annotations
@@ -15,14 +16,16 @@ import sys
 from pathlib import Path
 
 from navidiff.eval.render import bar_chart
-from navidiff.eval.report import load_results, table_markdown
+from navidiff.eval.report import load_results, merge_by_policy, table_markdown
 
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+", help="run folders or metrics.json files")
     p.add_argument("--out", type=Path, default=None, help="also write the table to this file")
-    p.add_argument("--chart", type=Path, default=None, help="also write a bar chart PNG here")
+    p.add_argument("--chart", type=Path, default=None, help="also write Fig. 3 (a bar chart PNG) here")
+    p.add_argument("--chart-humans", type=int, default=10,
+                   help="the human count Fig. 3 shows (default 10, the training setting)")
     p.add_argument("--partial", action="store_true", help="skip run folders without metrics.json (still running)")
     a = p.parse_args(argv)
     results = load_results(a.runs, partial=a.partial)
@@ -34,8 +37,14 @@ def main(argv: list[str] | None = None) -> None:
     if a.out is not None:
         a.out.write_text(table)
     if a.chart is not None:
-        bars = {f"{r['policy']} ({h})": s for r in results for h, s in r["settings"].items()}
-        print(f"chart: {bar_chart(bars, a.chart, title='outcomes per policy and human count')}")
+        h = str(a.chart_humans)
+        merged = merge_by_policy(results)
+        bars = {r["policy"]: r["settings"][h] for r in merged if h in r["settings"]}
+        if not bars:
+            have = sorted({int(k) for r in merged for k in r["settings"]})
+            raise SystemExit(f"--chart-humans={a.chart_humans}: no run has that setting; they have {have}")
+        title = f"outcomes and social score, {h} humans (mean over seeds, 95 % interval)"
+        print(f"chart: {bar_chart(bars, a.chart, title=title)}")
 
 
 if __name__ == "__main__":

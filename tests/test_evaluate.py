@@ -113,12 +113,17 @@ def test_evaluate_and_table_recipes(tmp_path):
         assert str(run / "metrics.json") in out.stdout and f"| {name} |" in out.stdout
         runs.append(str(run))
     out = subprocess.run([sys.executable, "recipes/table.py", *runs, "--out", str(tmp_path / "t.md"),
-                          "--chart", str(tmp_path / "c.png")],
+                          "--chart", str(tmp_path / "c.png"), "--chart-humans", "3"],
                          cwd=REPO_ROOT, capture_output=True, text=True, timeout=120, env=env)
     assert out.returncode == 0, out.stderr[-3000:]
     text = (tmp_path / "t.md").read_text()
     assert "| linear |" in text and "| social_force |" in text
+    assert "| linear | not trained | 1 | – |" in text  # evaluated, never trained: no train.csv
     assert (tmp_path / "c.png").read_bytes()[:4] == b"\x89PNG"
+    out = subprocess.run([sys.executable, "recipes/table.py", *runs, "--chart", str(tmp_path / "d.png")],
+                         cwd=REPO_ROOT, capture_output=True, text=True, timeout=120, env=env)
+    assert out.returncode != 0 and "--chart-humans=10: no run has that setting; they have [2, 3]" in out.stderr
+    assert not (tmp_path / "d.png").exists()
 
 
 def test_checkpoint_policy_evaluates_like_the_module(orca_run, tmp_path):

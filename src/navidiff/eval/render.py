@@ -350,7 +350,7 @@ def bar_chart(results: Mapping[str, Mapping[str, Any]], path: str | Path, *, tit
     rates = {m: np.array([_metric(results, p, m, 1.0) for p in policies]) * 100 for m in RATE_KEYS}
     score = np.array([_metric(results, p, "social_score", 100.0) for p in policies])
     x = np.arange(len(policies))
-    fig, (ax, ax_s) = plt.subplots(1, 2, figsize=(4 + 2.2 * len(policies), 4.2), width_ratios=(3, 1.4))
+    fig, (ax, ax_s) = plt.subplots(1, 2, figsize=(max(8.4, 3 + 1.35 * len(policies)), 4.2), width_ratios=(3, 1.4))
     width = 0.8 / len(RATE_KEYS)
     for i, m in enumerate(RATE_KEYS):
         label, colour = _RATE_STYLE[m]
