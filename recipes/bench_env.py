@@ -13,21 +13,12 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import platform
 import resource
 import subprocess
 import sys
 import time
 
-
-def _cpu_model() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+from navidiff.machine import cpu_model
 
 
 def run_one(batch: int, humans: int, policy: str, threads: int, steps: int, device: str,
@@ -68,7 +59,7 @@ def run_one(batch: int, humans: int, policy: str, threads: int, steps: int, devi
         "env_steps_per_s": round(batch * steps / elapsed, 1),
         "ms_per_batched_step": round(1e3 * elapsed / steps, 3),
         "peak_rss_mb": round(peak, 1), "rss_before_env_mb": round(rss_before, 1),
-        "torch": torch.__version__, "cpu": _cpu_model(),
+        "torch": torch.__version__, "cpu": cpu_model(),
     }
 
 

@@ -13,21 +13,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import statistics
 import time
 
 import torch
 
-
-def _cpu() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+from navidiff.machine import cpu_model
 
 
 def bench(experiment: str, batch: int, humans: int, threads: int, repeats: int) -> dict:
@@ -55,7 +46,7 @@ def bench(experiment: str, batch: int, humans: int, threads: int, repeats: int) 
     med = statistics.median(times) * 1e3
     return {"experiment": experiment, "batch": batch, "humans": humans, "threads": threads, "repeats": repeats,
             "ms_per_batch_median": round(med, 2), "ms_per_batch_p90": round(times[int(0.9 * (len(times) - 1))] * 1e3, 2),
-            "us_per_env": round(med * 1e3 / batch, 2), "torch": torch.__version__, "cpu": _cpu()}
+            "us_per_env": round(med * 1e3 / batch, 2), "torch": torch.__version__, "cpu": cpu_model()}
 
 
 def main() -> None:

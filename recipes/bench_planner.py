@@ -22,6 +22,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from navidiff.machine import cpu_model
+
 
 def parse_args() -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -38,9 +40,7 @@ def parse_args() -> argparse.Namespace:
 
 
 def machine() -> dict:
-    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                if line.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").exists() else ""
-    return {"machine": platform.platform(), "cpu": cpu, "cpu_count": os.cpu_count(),
+    return {"machine": platform.platform(), "cpu": cpu_model(), "cpu_count": os.cpu_count(),
             "python": platform.python_version(), "torch": torch.__version__, "threads": torch.get_num_threads(),
             "load_average": [round(x, 2) for x in os.getloadavg()]}
 

@@ -13,24 +13,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import resource
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from navidiff.machine import cpu_model
+
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def worker(args: argparse.Namespace) -> dict:
@@ -76,7 +67,7 @@ def worker(args: argparse.Namespace) -> dict:
         "encoder": str(cfg.model.encoder._target_).rsplit(".", 1)[-1], "device": str(cfg.device),
         "collect_frames_per_s": round(frames / t_col, 1), "update_frames_per_s": round(frames / t_upd, 1),
         "train_frames_per_s": round(frames / (t_col + t_upd), 1), "seconds": round(t_col + t_upd, 3),
-        "torch": torch.__version__, "cpu": _cpu_model(),
+        "torch": torch.__version__, "cpu": cpu_model(),
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "overrides": list(args.override),
     }

@@ -2,10 +2,12 @@
 from __future__ import annotations
 
 import json
+import platform
 import subprocess
 import sys
 
 from conftest import REPO_ROOT as REPO
+from navidiff.machine import cpu_model
 
 
 def _run(*args: str, cwd=REPO) -> subprocess.CompletedProcess:
@@ -36,3 +38,14 @@ def test_bench_env_prints_one_json_line_per_configuration():
     for r in lines:
         assert {"batch", "humans", "human_policy", "threads", "device", "env_steps_per_s", "peak_rss_mb"} <= r.keys()
         assert r["env_steps_per_s"] > 0 and r["peak_rss_mb"] > 0 and r["humans"] == 3
+        assert r["cpu"] == cpu_model() and r["cpu"]
+
+
+def test_cpu_model_reads_cpuinfo_and_falls_back(tmp_path):
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor\t: 0\nvendor_id\t: GenuineIntel\nmodel name\t: Test CPU @ 2.0GHz\nflags\t: fpu\n"
+                    "processor\t: 1\nmodel name\t: Test CPU @ 2.0GHz\n")
+    assert cpu_model(info) == "Test CPU @ 2.0GHz"
+    assert cpu_model(tmp_path / "missing") == (platform.processor() or "unknown")
+    (tmp_path / "empty").write_text("processor\t: 0\n")
+    assert cpu_model(tmp_path / "empty") == (platform.processor() or "unknown")
