@@ -42,8 +42,8 @@ from navidiff.models.heads import make_mlp
 from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, warm_start
 from navidiff.train.logging import make_logger
 from navidiff.train.on_policy import (
-    _check_seed, checkpoint_or_stop, episode_stats, finish, load_resumable, make_models, make_train_env, run_summary,
-    validate_and_keep_best,
+    _check_seed, checkpoint_or_stop, episode_stats, finish, load_resumable, log_iteration, make_models,
+    make_policy_saver, make_train_env, run_summary, validate_and_keep_best,
 )
 
 __all__ = ["QValueNet", "check_sac", "make_qvalue", "make_sac_loss", "run_sac"]
@@ -208,10 +208,7 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
                      "buffer": stored, "feedback": feedback.state_dict() if feedback is not None else None,
                      "config": config, "version": CHECKPOINT_VERSION}, ckpt_path)
 
-    def save_policy(name: str) -> None:
-        deploy.reset()
-        atomic_save({"policy": deploy, "config": config, "iteration": state["iteration"],
-                     "frames": state["frames"]}, run_dir / name)
+    save_policy = make_policy_saver(deploy, config, state, run_dir)
 
     start_iter, row, val = state["iteration"], {}, {}
     if state["iteration"] < n_iter:
@@ -250,12 +247,7 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
                    **episode_stats(batch), **{k: v / n_up for k, v in sums.items()}, **stats_fb}
             if tr.eval_every and (it % int(tr.eval_every) == 0 or it == n_iter):
                 val = validate_and_keep_best(actor, deploy, cfg, state, row, save_policy)
-            state["wall_seconds"] += time.perf_counter() - t_last
-            row["wall_seconds"] = round(state["wall_seconds"], 3)
-            logger.log(row, step=it)
-            bar.update(batch.numel())
-            bar.set_postfix(fps=f"{row['fps']:.0f}", success=f"{row.get('success_rate', math.nan):.2f}",
-                            refresh=False)
+            log_iteration(state, row, logger, bar, batch.numel(), t_last)
             if checkpoint_or_stop(tr, it, start_iter, n_iter, save_checkpoint):
                 break
             t_last = time.perf_counter()

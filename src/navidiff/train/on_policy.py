@@ -197,6 +197,28 @@ def checkpoint_or_stop(tr: DictConfig, it: int, start_iter: int, n_iter: int, sa
     return bool(stopped)
 
 
+def make_policy_saver(deploy: TensorDictModule, config: dict[str, Any], state: dict[str, Any], run_dir: Path) -> Any:
+    """``save_policy(name)``: the deployable policy with its config, iteration and frames, atomically into run_dir."""
+    def save_policy(name: str) -> None:
+        deploy.reset()
+        atomic_save({"policy": deploy, "config": config, "iteration": state["iteration"],
+                     "frames": state["frames"]}, run_dir / name)
+    return save_policy
+
+
+def log_iteration(state: dict[str, Any], row: dict[str, Any], logger: Any, bar: Any, frames: int,
+                  t_last: float) -> None:
+    """End of an iteration that started at ``t_last``: wall-clock into state and row, the CSV / wandb row,
+    the progress bar."""
+    state["wall_seconds"] += time.perf_counter() - t_last
+    row["wall_seconds"] = round(state["wall_seconds"], 3)
+    logger.log(row, step=row["iteration"])
+    bar.update(frames)
+    best = f"{state['best_success']:.2f}" if state["best_success"] >= 0 else "-"
+    bar.set_postfix(fps=f"{row['fps']:.0f}", success=f"{row.get('success_rate', math.nan):.2f}",
+                    ret=f"{row.get('episode_return', math.nan):.2f}", best_val=best, refresh=False)
+
+
 def run_summary(run_dir: Path, state: dict[str, Any], n_iter: int, start_iter: int, row: dict[str, Any],
                 val: dict[str, Any]) -> dict[str, Any]:
     """The dict a trainer returns (recipes/train.py prints it); ``updates`` when the state counts them."""
@@ -274,10 +296,7 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
                      "env_rng": env.base_env.get_rng_state(), "sampler_rng": sampler.get_state(),
                      "config": config, "version": CHECKPOINT_VERSION}, ckpt_path)
 
-    def save_policy(name: str) -> None:
-        deploy.reset()
-        atomic_save({"policy": deploy, "config": config, "iteration": state["iteration"],
-                     "frames": state["frames"]}, run_dir / name)
+    save_policy = make_policy_saver(deploy, config, state, run_dir)
 
     start_iter, row, val = state["iteration"], {}, {}
     stopped = False
@@ -303,13 +322,7 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
                    "lr": optim.param_groups[0]["lr"], **episode_stats(batch), **losses}
             if tr.eval_every and (it % int(tr.eval_every) == 0 or it == n_iter):
                 val = validate_and_keep_best(actor, deploy, cfg, state, row, save_policy)
-            state["wall_seconds"] += time.perf_counter() - t_last
-            row["wall_seconds"] = round(state["wall_seconds"], 3)
-            logger.log(row, step=it)
-            bar.update(batch.numel())
-            best = f"{state['best_success']:.2f}" if state["best_success"] >= 0 else "-"
-            bar.set_postfix(fps=f"{row['fps']:.0f}", success=f"{row['success_rate']:.2f}",
-                            ret=f"{row['episode_return']:.2f}", best_val=best, refresh=False)
+            log_iteration(state, row, logger, bar, batch.numel(), t_last)
             if checkpoint_or_stop(tr, it, start_iter, n_iter, save_checkpoint):
                 break
             t_last = time.perf_counter()
