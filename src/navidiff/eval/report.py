@@ -163,7 +163,8 @@ def load_results(paths: Iterable[str | Path], partial: bool = False) -> list[dic
     """Read metrics.json files (a run folder or the file itself), each with its ``budget`` (:func:`run_budget`).
 
     A ``pretrain/`` folder (the PPO stage of a pipeline, docs/training.md) becomes the row
-    ``<policy> (pre-training)``. A missing file raises naming it, unless ``partial`` (a sweep still running), where it is skipped.
+    ``<policy> (pre-training)``. A missing file raises naming it, unless ``partial`` (a sweep still
+    running), where it is skipped.
     """
     out = []
     for p in paths:
