@@ -25,7 +25,7 @@ def bench(experiment: str, batch: int, humans: int, threads: int, repeats: int) 
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from navidiff.envs.factory import make_env_config
-    from navidiff.train.on_policy import make_models, make_train_env
+    from navidiff.train.loop import make_models, make_train_env
 
     torch.set_num_threads(threads)
     cfg = make_env_config([f"experiment={experiment}", f"algo.num_envs={batch}", f"env.num_humans={humans}",

@@ -54,7 +54,7 @@ def make_planner(args: argparse.Namespace):
     from omegaconf import OmegaConf
 
     from navidiff.envs.factory import make_env_config
-    from navidiff.train.on_policy import make_models, make_train_env
+    from navidiff.train.loop import make_models, make_train_env
 
     cfg = make_env_config(["experiment=navistar", *args.override, "algo.num_envs=1"])
     torch.manual_seed(args.seed)

@@ -3,19 +3,34 @@
     python recipes/bench_train.py                                   # experiment=navistar, a few sizes
     python recipes/bench_train.py --num-envs 16 64 256 --threads 1 2 --iterations 3
     python recipes/bench_train.py --experiment demo --override env.num_humans=5
+    python recipes/bench_train.py --experiment navidiff --stage pretrain        # NaviDIFF's PPO stage
+    python recipes/bench_train.py --experiment navistar navistar_ph --num-envs 32 --baseline 2bd9359
 
-Each (num_envs, threads) runs in its own subprocess (fresh torch thread pool, honest peak RSS): it
-builds env, actor, critic, loss and collector exactly as ``run_ppo`` does, runs ``--warmup``
+Each (experiment, num_envs, threads) runs in its own subprocess (fresh torch thread pool, honest peak
+RSS): it builds env, actor, critic, loss and collector exactly as ``run_ppo`` does, runs ``--warmup``
 untimed iterations and ``--iterations`` timed ones, and prints frames/s of collection, of the
-update and of both together. It never asserts a speed (design.md section 7).
+update and of both together, and the share of each in the iteration's time.
+
+``--baseline REV`` measures the same configurations on git revision REV as well (its tree exported
+with ``git archive`` into a temporary folder, its own ``recipes/bench_train.py --worker`` run with
+that tree's ``src`` first on ``PYTHONPATH``), alternating current / REV ``--repeats`` times, and
+prints one ``"compare"`` line per configuration with the ratios current / REV of the medians: a
+speed-up as a ratio measured in one run on one machine, not two absolute figures.
+``--baseline-num-envs`` / ``--baseline-rollout-steps`` give REV another batch layout (e.g. each
+revision's own experiment default) where the code speed-up and a layout change are compared together. ``--stage
+pretrain`` benchmarks a pipeline's PPO stage (``algo=ppo pretrain=null`` on top of the experiment, the
+overrides passed to both revisions). It never asserts a speed (design.md section 7).
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
+import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -31,7 +46,8 @@ def worker(args: argparse.Namespace) -> dict:
     from navidiff.envs.factory import make_env_config
     from navidiff.models.factory import make_eps_aux_loss
     from navidiff.objectives.ppo import frames_per_batch
-    from navidiff.train.on_policy import make_collector, make_loss, make_models, make_optimizer, make_train_env, update
+    from navidiff.train.loop import make_models, make_train_env
+    from navidiff.train.on_policy import make_collector, make_loss, make_optimizer, update
 
     overrides = [f"experiment={args.experiment}", f"algo.num_envs={args.num_envs}", f"threads={args.threads}"]
     if args.rollout_steps:
@@ -67,40 +83,106 @@ def worker(args: argparse.Namespace) -> dict:
         "encoder": str(cfg.model.encoder._target_).rsplit(".", 1)[-1], "device": str(cfg.device),
         "collect_frames_per_s": round(frames / t_col, 1), "update_frames_per_s": round(frames / t_upd, 1),
         "train_frames_per_s": round(frames / (t_col + t_upd), 1), "seconds": round(t_col + t_upd, 3),
+        "collect_share": round(t_col / (t_col + t_upd), 3), "update_share": round(t_upd / (t_col + t_upd), 3),
         "torch": torch.__version__, "cpu": cpu_model(),
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "overrides": list(args.override),
     }
 
 
+STAGE_OVERRIDES = {"pretrain": ["algo=ppo", "pretrain=null"]}  # a pipeline's PPO stage as a plain PPO run
+RATIO_FIELDS = ("train_frames_per_s", "collect_frames_per_s", "update_frames_per_s")
+
+
+def export_revision(rev: str, into: Path) -> Path:
+    """The tree of git revision ``rev`` written into ``into`` (``git archive``); returns the folder."""
+    archive = subprocess.run(["git", "archive", "--format=tar", rev], cwd=REPO, capture_output=True)
+    if archive.returncode != 0:
+        raise SystemExit(f"--baseline {rev}: git archive failed: {archive.stderr.decode().strip()}")
+    subprocess.run(["tar", "-x", "-C", str(into)], input=archive.stdout, check=True)
+    return into
+
+
+def run_worker(root: Path, experiment: str, b: int, t: int, args: argparse.Namespace, overrides: list[str],
+               rollout_steps: int | None = None) -> dict:
+    """One configuration in a subprocess of the tree ``root`` (its own recipes/bench_train.py and src)."""
+    cmd = [sys.executable, str(root / "recipes" / "bench_train.py"), "--worker", "--experiment", experiment,
+           "--num-envs", str(b), "--threads", str(t), "--iterations", str(args.iterations), "--warmup", str(args.warmup)]
+    if rollout_steps:
+        cmd += ["--rollout-steps", str(rollout_steps)]
+    if overrides:
+        cmd += ["--override", *overrides]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(root / "src"), os.environ.get("PYTHONPATH", "")])}
+    out = subprocess.run(cmd, cwd=root, capture_output=True, text=True, env=env)
+    if out.returncode != 0:
+        return {"experiment": experiment, "num_envs": b, "threads": t, "error": out.stderr.strip()[-2000:]}
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def compare(current: list[dict], base: list[dict], rev: str) -> dict:
+    """Ratios current / baseline of the median frames/s, and both revisions' collection and update shares."""
+    def med(runs: list[dict], field: str) -> float:
+        return statistics.median(r[field] for r in runs)
+
+    out = {"compare": f"current/{rev}", "experiment": current[0]["experiment"], "threads": current[0]["threads"],
+           "repeats": len(current),
+           "layout_current": f"{current[0]['num_envs']}x{current[0]['rollout_steps']}",
+           "layout_baseline": f"{base[0]['num_envs']}x{base[0]['rollout_steps']}"}
+    for field in RATIO_FIELDS:
+        out[field.replace("frames_per_s", "ratio")] = round(med(current, field) / med(base, field), 3)
+        out[f"{field}_current"], out[f"{field}_baseline"] = med(current, field), med(base, field)
+    for name, runs in (("current", current), ("baseline", base)):  # from the frames/s, which every revision prints
+        t_col, t_upd = 1.0 / med(runs, "collect_frames_per_s"), 1.0 / med(runs, "update_frames_per_s")
+        out[f"collect_share_{name}"] = round(t_col / (t_col + t_upd), 3)
+    out["cpu"] = current[0]["cpu"]
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--experiment", default="navistar", help="conf/experiment/<name>.yaml")
+    p.add_argument("--experiment", nargs="+", default=["navistar"], help="conf/experiment/<name>.yaml (one or more)")
+    p.add_argument("--stage", choices=["all", *STAGE_OVERRIDES], default="all",
+                   help="pretrain: the PPO stage of a pipeline experiment (navidiff)")
     p.add_argument("--num-envs", type=int, nargs="+", default=[16, 64, 256], help="env batch sizes (algo.num_envs)")
     p.add_argument("--threads", type=int, nargs="+", default=[1], help="torch intra-op thread counts")
     p.add_argument("--rollout-steps", type=int, default=None, help="algo.rollout_steps (default: the experiment's)")
     p.add_argument("--iterations", type=int, default=2, help="timed iterations")
     p.add_argument("--warmup", type=int, default=1, help="untimed iterations first")
     p.add_argument("--override", nargs="*", default=[], help="extra Hydra overrides, e.g. env.num_humans=5")
+    p.add_argument("--baseline", default=None, metavar="REV", help="also run git revision REV; print the ratios")
+    p.add_argument("--repeats", type=int, default=3, help="with --baseline: alternating runs per revision")
+    p.add_argument("--baseline-num-envs", type=int, default=None,
+                   help="with --baseline: the baseline's num_envs (default: the same as the current run's)")
+    p.add_argument("--baseline-rollout-steps", type=int, default=None,
+                   help="with --baseline: the baseline's rollout_steps (default: --rollout-steps)")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.worker:
-        args.num_envs, args.threads = args.num_envs[0], args.threads[0]
+        args.experiment, args.num_envs, args.threads = args.experiment[0], args.num_envs[0], args.threads[0]
         print(json.dumps(worker(args)), flush=True)
         return
-    for b in args.num_envs:
-        for t in args.threads:
-            cmd = [sys.executable, __file__, "--worker", "--experiment", args.experiment, "--num-envs", str(b),
-                   "--threads", str(t), "--iterations", str(args.iterations), "--warmup", str(args.warmup)]
-            if args.rollout_steps:
-                cmd += ["--rollout-steps", str(args.rollout_steps)]
-            if args.override:
-                cmd += ["--override", *args.override]
-            out = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
-            if out.returncode != 0:
-                print(json.dumps({"num_envs": b, "threads": t, "error": out.stderr.strip()[-2000:]}), flush=True)
-                continue
-            print(out.stdout.strip().splitlines()[-1], flush=True)
+    overrides = [*STAGE_OVERRIDES.get(args.stage, []), *args.override]
+    with tempfile.TemporaryDirectory(prefix="navidiff-bench-") as tmp:
+        base_root = export_revision(args.baseline, Path(tmp)) if args.baseline else None
+        for experiment in args.experiment:
+            for b in args.num_envs:
+                for t in args.threads:
+                    if base_root is None:
+                        print(json.dumps(run_worker(REPO, experiment, b, t, args, overrides, args.rollout_steps)),
+                              flush=True)
+                        continue
+                    runs: dict[str, list[dict]] = {"current": [], "baseline": []}
+                    layout = {"current": (b, args.rollout_steps),
+                              "baseline": (args.baseline_num_envs or b, args.baseline_rollout_steps or args.rollout_steps)}
+                    for _ in range(max(1, args.repeats)):
+                        for name, root in (("current", REPO), ("baseline", base_root)):
+                            rec = {"revision": "current" if name == "current" else args.baseline,
+                                   **run_worker(root, experiment, layout[name][0], t, args, overrides, layout[name][1])}
+                            print(json.dumps(rec), flush=True)
+                            if "error" not in rec:
+                                runs[name].append(rec)
+                    if runs["current"] and runs["baseline"]:
+                        print(json.dumps(compare(runs["current"], runs["baseline"], args.baseline)), flush=True)
 
 
 if __name__ == "__main__":

@@ -18,7 +18,8 @@ from navidiff.models.baselines import (
     make_sarl_encoder, masked_softmax,
 )
 from navidiff.objectives.ppo import frames_per_batch
-from navidiff.train.on_policy import make_collector, make_loss, make_models, make_optimizer, make_train_env, update
+from navidiff.train.loop import make_models, make_train_env
+from navidiff.train.on_policy import make_collector, make_loss, make_optimizer, update
 
 from conftest import encoder_inputs
 
@@ -251,7 +252,11 @@ def test_factory_actor_and_critic_on_tiny_env(name: str, history: int) -> None:
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
         critic(actor(td))
     n, d = env.observation_spec[keys.AGENTS_RC].shape[-2], cfg.model.encoder.d_model
-    assert td[keys.AGENT_FEAT].shape == (4, n + 1, d) and td[keys.ROBOT_FEAT].shape == (4, d)
+    assert td[keys.ROBOT_FEAT].shape == (4, d)
+    assert keys.AGENT_FEAT not in td.keys()  # no PH stage reads it: the actor's encoder stage writes robot_feat only
+    enc = actor.module[0].module[0].module.encoder
+    obs = [td.get(k) for k in actor.module[0].module[0].in_keys]
+    assert enc(*obs)[0].shape == (4, n + 1, d)
     assert env.action_spec.is_in(td[keys.ACTION]) and td[keys.STATE_VALUE].shape == (4, 1)
     assert torch.isfinite(td[keys.ACTION_LOG_PROB]).all()
 

@@ -191,3 +191,17 @@ def test_eps_loss_learns_bimodal_toy() -> None:
 def test_bad_constructor_values_name_the_field(field: str, kwargs: dict) -> None:
     with pytest.raises(ValueError, match=field):
         LeapfrogHead(**{"feat_dim": 8, "cond_dim": 3, **kwargs})
+
+
+def test_prepared_step_equals_the_full_context_forward() -> None:
+    """`EpsNet.step` (robot_feat and I_C projected once per pass, the step embedding as a vector) == `forward`."""
+    torch.manual_seed(0)
+    head = LeapfrogHead(16, 35, hidden=32, candidates=6).double()
+    with torch.no_grad():
+        for prm in head.eps_net.parameters():
+            prm.normal_(std=0.3)
+    g = torch.Generator().manual_seed(1)
+    feat, cond, x = (torch.randn(*s, generator=g, dtype=torch.float64) for s in ((5, 16), (5, 35), (5, 6, 2)))
+    base = head.eps_net.base_context(feat, cond)
+    for t in (0, 3, 99):
+        torch.testing.assert_close(head.eps_net.step(x, t, base), head.eps_net(x, t, feat, cond), rtol=1e-12, atol=1e-12)

@@ -6,6 +6,7 @@ import torch
 from torch import Tensor
 
 from navidiff.models.encoder import AttentionBlock, MLPEncoder, SpatialTemporalEncoder
+from navidiff.models.heads import robot_features
 
 from conftest import encoder_inputs
 
@@ -28,6 +29,7 @@ def _mlp(history: int = T) -> MLPEncoder:
 
 ENCODERS = {
     "star": _star,
+    "star_reference": lambda: _star(fast=False),
     "star_stacked": lambda: _star(stacked=True, temporal_layers=2),
     "mlp": _mlp,
 }
@@ -167,3 +169,44 @@ def test_star_robot_feat_is_the_robot_row() -> None:
 def test_bad_sizes_fail_with_the_field() -> None:
     with pytest.raises(ValueError, match="d_model=10.*heads=4"):
         SpatialTemporalEncoder(N, R, A, T, d_model=10, heads=4)
+
+
+def test_robot_features_equal_the_robot_row_of_forward(encoder: torch.nn.Module) -> None:
+    x = _inputs()
+    torch.testing.assert_close(robot_features(encoder, *x), encoder(*x)[1], rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("stacked,temporal,fusion", [(False, 1, 1), (False, 2, 2), (True, 1, 1), (True, 2, 1)])
+def test_star_fast_path_equals_reference(stacked: bool, temporal: int, fusion: int) -> None:
+    """Fast path (robot-only last fusion layer, transpose-free temporal attention, type rows by selection)
+    == the reference SDPA path: outputs and every parameter's gradient, in float64."""
+    torch.manual_seed(0)
+    enc = SpatialTemporalEncoder(N, R, A, T, d_model=16, heads=2, ffn=32, temporal_layers=temporal,
+                                 fusion_layers=fusion, stacked=stacked).double()
+    x = [v.double() if v.is_floating_point() else v for v in _inputs(seed=3)]
+    x[3] = x[3].double()
+    w = torch.randn(B, N + 1, 16, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    res = {}
+    for fast in (True, False):
+        enc.fast = fast
+        enc.zero_grad()
+        agent_feat, robot_feat = enc(*x)
+        robot_only = enc.robot_features(*x)
+        ((agent_feat * w).sum() + robot_only.pow(2).sum()).backward()
+        res[fast] = (agent_feat, robot_feat, robot_only, {n: p.grad.clone() for n, p in enc.named_parameters()})
+    for got, want in zip(res[True][:3], res[False][:3]):
+        torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
+    for name, grad in res[False][3].items():
+        torch.testing.assert_close(res[True][3][name], grad, rtol=1e-10, atol=1e-12, msg=name)
+
+
+def test_last_frame_query_equals_last_only_attention() -> None:
+    torch.manual_seed(0)
+    block = AttentionBlock(8, 2, 16).double()
+    x = torch.randn(3, T, 4, 8, dtype=torch.float64)  # (B, T, M, d)
+    valid = torch.rand(3, T, 4) > 0.4
+    causal = torch.ones(T, T, dtype=torch.bool).tril()
+    seq = x.transpose(1, 2).reshape(12, T, 8)
+    allowed = (valid.transpose(1, 2).reshape(12, 1, 1, T) | torch.eye(T, dtype=torch.bool)) & causal
+    want = block(seq, allowed, last_only=True)[:, 0].reshape(3, 4, 8)
+    torch.testing.assert_close(block.last_frame_query(x, valid), want, rtol=1e-12, atol=1e-12)

@@ -60,7 +60,7 @@ def test_every_option_builds_actor_and_critic(encoder: str, history: int) -> Non
                 actor(td)
                 critic(td)
             b, n, d = 4, env.observation_spec[keys.AGENTS_RC].shape[-2], cfg.model.encoder.d_model
-            assert td[keys.AGENT_FEAT].shape == (b, n + 1, d) and td[keys.ROBOT_FEAT].shape == (b, d)
+            assert td[keys.ROBOT_FEAT].shape == (b, d) and keys.AGENT_FEAT not in td.keys()  # no PH stage
             loc = keys.LOC if actor_name == "gaussian" else keys.CAND_ACTIONS
             k = () if actor_name == "gaussian" else (cfg.model.actor.candidates,)
             assert td[loc].shape == (b, *k, 2) and td[keys.SCALE].shape == (b, 2) and (td[keys.SCALE] > 0).all()

@@ -17,7 +17,8 @@ from navidiff.models.diffusion import LeapfrogHead
 from navidiff.models.factory import make_eps_aux_loss
 from navidiff.models.port_hamiltonian import PortHamiltonianLayer
 from navidiff.models.stages import to_pre_tanh
-from navidiff.train.on_policy import make_loss, make_models, make_train_env, update
+from navidiff.train.loop import make_models, make_train_env
+from navidiff.train.on_policy import make_loss, update
 
 from conftest import REPO_ROOT
 

@@ -16,7 +16,8 @@ from navidiff.deploy.export import ExportError, PolicyCore, export_policy, load_
 from navidiff.deploy.planner import NearestNeighbourTracker, Planner, SlotAssigner
 from navidiff.deploy.policy import ObservationHistory
 from navidiff.envs.factory import make_env, make_env_config
-from navidiff.train.on_policy import make_models, make_train_env
+from navidiff.models.stages import PortHamiltonianStage
+from navidiff.train.loop import make_models, make_train_env
 
 from conftest import REPO_ROOT
 
@@ -202,12 +203,17 @@ def test_export_loads_with_torch_alone(gaussian, record, exported, tmp_path) -> 
     assert out.returncode == 0, out.stderr[-3000:]
 
 
-def test_port_hamiltonian_policy_runs_eagerly_but_does_not_export(tmp_path) -> None:
+def test_port_hamiltonian_policy_exports_on_its_fast_path_only(record, tmp_path) -> None:
     policy, config = _build(["model/ph=port_hamiltonian"])
     planner = Planner(policy, config)
     assert np.isfinite(planner.act([0.0, 0.0, 0.0, 0.0], [[1.0, 0.5], [2.0, -1.0]], goal=(3.0, 0.0))).all()
-    with pytest.raises(ExportError, match="port-Hamiltonian.*torch.autograd.grad.*Planner.from_checkpoint"):
-        export_policy(policy, make_example_inputs(6, 4), tmp_path / "ph.pt2")
+    exported = Planner.from_exported(planner.export(tmp_path / "ph.pt2"), clip=False)  # closed-form dH/dx
+    eager = Planner(policy, config, clip=False)
+    torch.testing.assert_close(_replay(exported, record), _replay(eager, record), atol=1e-5, rtol=0)
+    stage = next(m for m in policy.modules() if isinstance(m, PortHamiltonianStage))
+    stage.layer.fast = False  # the autograd reference path cannot be captured
+    with pytest.raises(ExportError, match="reference path.*torch.autograd.grad.*Planner.from_checkpoint"):
+        export_policy(policy, make_example_inputs(6, 4), tmp_path / "ph_ref.pt2")
 
 
 def test_bad_inputs_fail_with_the_field(gaussian, tmp_path) -> None:

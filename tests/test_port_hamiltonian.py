@@ -185,8 +185,9 @@ def test_gradcheck_action_and_finite_difference_grad_H() -> None:
     torch.testing.assert_close(grad, fd, rtol=1e-7, atol=1e-7)
 
 
-def test_no_grad_matches_grad_mode_and_inference_mode_raises() -> None:
-    layer, x = _layer(), _inputs()
+@pytest.mark.parametrize("fast", [True, False])
+def test_no_grad_matches_grad_mode_and_inference_mode(fast: bool) -> None:
+    layer, x = _layer(fast=fast), _inputs()
     x["feat"].requires_grad_()
     with_grad = layer(**x)
     assert with_grad["action"].requires_grad
@@ -195,8 +196,51 @@ def test_no_grad_matches_grad_mode_and_inference_mode_raises() -> None:
     assert not without["action"].requires_grad and not without["energy"].requires_grad
     for k in ("action", "force", "energy"):
         torch.testing.assert_close(without[k], with_grad[k].detach(), rtol=0, atol=1e-14)
-    with torch.inference_mode(), pytest.raises(RuntimeError, match="inference_mode.*no_grad"):
-        layer(**x)
+    if fast:  # closed-form dH/dx: no autograd needed, so inference mode works and gives the same numbers
+        with torch.inference_mode():
+            inf = layer(**x)
+        for k in ("action", "force", "energy"):
+            torch.testing.assert_close(inf[k], without[k], rtol=0, atol=0)
+    else:
+        with torch.inference_mode(), pytest.raises(RuntimeError, match="inference_mode.*no_grad"):
+            layer(**x)
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_fast_path_equals_autograd_reference(seed: int) -> None:
+    """Robot-row context + closed-form dH/dx == full context + autograd: outputs, parameter and input gradients."""
+    layer, x = _layer(seed=seed), _inputs(seed=seed)
+    x["feat"].requires_grad_()
+    x["q"].requires_grad_()
+    weights = torch.randn(B, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(seed))
+    results = {}
+    for fast in (True, False):
+        layer.fast = fast
+        layer.zero_grad()
+        x["feat"].grad = x["q"].grad = None
+        out = layer(**x)
+        ((out["action"] * weights).sum() + out["energy"].sum() + out["force"].pow(2).sum()).backward()
+        grads = {n: prm.grad.clone() for n, prm in layer.named_parameters()}
+        results[fast] = (out, grads, x["feat"].grad.clone(), x["q"].grad.clone())
+    (fo, fg, ff, fq), (ro, rg, rf, rq) = results[True], results[False]
+    for k in ("action", "force", "energy"):
+        torch.testing.assert_close(fo[k], ro[k], rtol=1e-12, atol=1e-12)
+    assert set(fg) == set(rg)
+    for n in rg:
+        torch.testing.assert_close(fg[n], rg[n], rtol=1e-10, atol=1e-12, msg=n)
+    torch.testing.assert_close(ff, rf, rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(fq, rq, rtol=1e-10, atol=1e-12)
+    assert ro["action"].abs().min() > 0 and fg["res_net.4.weight"].abs().sum() > 0  # a non-trivial case
+
+
+def test_closed_form_grad_equals_autograd_of_H() -> None:
+    layer, x = _layer(), _inputs(seed=4)
+    ctx = _ctx(layer, x)
+    row_ctx, _ = layer.robot_row_context(x["q"], x["radius"], x["mask"], x["feat"], x["goal"], x["social_distance"])
+    energy, grad = layer.energy_and_grad(x["q"], x["p"], ctx)
+    energy_cf, grad_cf = layer.closed_form_grad(x["q"], x["p"], row_ctx)
+    torch.testing.assert_close(energy_cf, energy, rtol=1e-13, atol=1e-13)
+    torch.testing.assert_close(grad_cf, grad, rtol=1e-12, atol=1e-12)  # every agent's [dq, dp], padded rows 0
 
 
 def test_invariance_to_permutation_padding_and_translation() -> None:

@@ -8,7 +8,8 @@ from omegaconf import DictConfig, open_dict
 
 from navidiff import keys
 from navidiff.objectives.ppo import check_algo, frames_per_batch, make_ppo_loss, normalize_advantage
-from navidiff.train.on_policy import make_collector, make_models, make_train_env
+from navidiff.train.loop import make_models, make_train_env
+from navidiff.train.on_policy import make_collector
 
 from conftest import REPO_ROOT
 

@@ -49,3 +49,24 @@ def test_cpu_model_reads_cpuinfo_and_falls_back(tmp_path):
     assert cpu_model(tmp_path / "missing") == (platform.processor() or "unknown")
     (tmp_path / "empty").write_text("processor\t: 0\n")
     assert cpu_model(tmp_path / "empty") == (platform.processor() or "unknown")
+
+
+def test_bench_train_baseline_compares_two_revisions_in_one_run():
+    """--baseline HEAD: both trees run, alternating; the compare line is the ratio of the printed medians."""
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True)
+    assert head.returncode == 0, head.stderr
+    rev = head.stdout.strip()
+    out = _run("recipes/bench_train.py", "--experiment", "demo", "--num-envs", "4", "--rollout-steps", "5",
+               "--iterations", "1", "--warmup", "0", "--repeats", "2", "--baseline", rev, "--baseline-num-envs", "3",
+               "--override", "env=tiny", "env.num_humans=3")
+    lines = [json.loads(line) for line in out.stdout.strip().splitlines()]
+    runs, (cmp,) = [r for r in lines if "compare" not in r], [r for r in lines if "compare" in r]
+    assert [r["revision"] for r in runs] == ["current", rev, "current", rev]
+    assert [r["num_envs"] for r in runs] == [4, 3, 4, 3] and all(r["rollout_steps"] == 5 for r in runs)
+    for field in ("train", "collect", "update"):
+        cur = sorted(r[f"{field}_frames_per_s"] for r in runs if r["revision"] == "current")
+        base = sorted(r[f"{field}_frames_per_s"] for r in runs if r["revision"] == rev)
+        assert cmp[f"{field}_ratio"] == round((sum(cur) / 2) / (sum(base) / 2), 3)  # medians of two runs
+    assert cmp["layout_current"] == "4x5" and cmp["layout_baseline"] == "3x5"
+    assert 0 < cmp["collect_share_current"] < 1 and 0 < cmp["collect_share_baseline"] < 1
+    assert all(abs(r["collect_share"] + r["update_share"] - 1) < 2e-3 for r in runs if r["revision"] == "current")

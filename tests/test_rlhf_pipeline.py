@@ -13,7 +13,8 @@ from navidiff import keys
 from navidiff.rlhf.reward_model import features_from_td
 from navidiff.train.checkpoint import load_checkpoint
 from navidiff.train.logging import CSVWriter
-from navidiff.train.on_policy import make_collector, make_models, make_train_env
+from navidiff.train.loop import make_models, make_train_env
+from navidiff.train.on_policy import make_collector
 from navidiff.train.pipeline import run_training
 from navidiff.train.rlhf import PreferenceFeedback
 

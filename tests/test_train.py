@@ -23,10 +23,8 @@ from navidiff.objectives.ppo import frames_per_batch
 from navidiff.deploy import ObservationHistory, make_deploy_policy
 from navidiff.train.checkpoint import atomic_save, load_checkpoint, warm_start
 from navidiff.train.logging import CSVWriter, make_logger
-from navidiff.train.on_policy import (
-    VALIDATION_SEED_BASE, make_collector, make_loss, make_models, make_optimizer, make_train_env, update,
-    validation_seed,
-)
+from navidiff.train.loop import VALIDATION_SEED_BASE, make_models, make_train_env, validation_seed
+from navidiff.train.on_policy import make_collector, make_loss, make_optimizer, update
 
 from conftest import REPO_ROOT
 

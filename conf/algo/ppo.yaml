@@ -20,3 +20,4 @@ lr: 4.0e-5  # Adam learning rate (NaviSTAR and the paper: 4e-5)
 adam_eps: 1.0e-5  # Adam epsilon (NaviSTAR)
 max_grad_norm: 0.5  # gradient-norm clip over actor + critic parameters together (NaviSTAR max_grad_norm)
 anneal_lr: false  # true: lr decays linearly to 0 over total_frames (NaviSTAR keeps it constant)
+value_pass: one  # one: V(s') reused from the next step's V(s) where the episode goes on (one critic pass, the same values to float rounding); two: torchrl's separate pass over the next states

@@ -13,9 +13,9 @@ defaults:  # experiment=navistar plus both stage swaps and the RLHF stage
   - _self_  # fields below override
 experiment_name: navidiff  # run folder outputs/navidiff/seed<seed>, policy name in reports
 pretrain:  # PPO pre-training budget (as experiment=navistar)
-  num_envs: 32  # envs per batch
-  rollout_steps: 50  # steps per env per iteration
-  total_frames: 160000  # frames of pre-training
+  num_envs: 64  # envs per batch (as experiment=navistar)
+  rollout_steps: 25  # steps per env per iteration: 1600 frames
+  total_frames: 200000  # frames of pre-training (as experiment=navistar)
   lr: 1.0e-3  # as experiment=navistar
 algo:  # the RLHF + SAC stage (conf/algo/rlhf.yaml; the PPO values above apply to `pretrain` only)
   num_envs: 32  # envs stepped together by the SAC collector

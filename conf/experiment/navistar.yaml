@@ -1,8 +1,8 @@
 # @package _global_
 # NaviSTAR baseline: spatial-temporal transformer encoder + TanhNormal Gaussian head + PPO, 10 ORCA humans, robot
-# invisible (env=navistar, reward=navistar). CPU-sized: a small encoder, 32 envs, lr 1e-3 and 160k frames reach
-# > 90 % success at 10 humans in ~10 min on one CPU thread (docs/training.md); NaviSTAR's own sizes and PPO values
-# are one override away (model.encoder.d_model=128 ... algo.lr=4e-5 algo.total_frames=20000000).
+# invisible (env=navistar, reward=navistar). CPU-sized: a small encoder, 64 envs x 25 steps, lr 1e-3 and 160k frames
+# (docs/training.md); NaviSTAR's own sizes and PPO values are one override away (model.encoder.d_model=128 ...
+# algo.num_envs=50 algo.rollout_steps=50 algo.lr=4e-5 algo.total_frames=20000000).
 #   python recipes/train.py experiment=navistar
 defaults:  # groups of this experiment (applied after conf/config.yaml's defaults)
   - override /env: navistar  # NaviSTAR's circle crossing, R = 9 m
@@ -21,11 +21,11 @@ model:  # the star encoder at its CPU-sized defaults (conf/model/encoder/star.ya
   critic:  # value head
     hidden: [64, 64]  # value MLP
 algo:  # batch and budget (the PPO loss values stay NaviSTAR's: clip 0.2, 5 epochs, 2 minibatches, GAE 0.99 / 0.95)
-  num_envs: 32  # NaviSTAR: 50 processes; 32 x 50 = 1600 frames per iteration (NaviSTAR: 2500)
-  rollout_steps: 50  # NaviSTAR num_steps
-  total_frames: 160000  # 100 iterations (NaviSTAR: 20e6 steps)
+  num_envs: 64  # NaviSTAR: 50 processes; 64 x 25 = 1600 frames per iteration (NaviSTAR: 2500); 64 envs step at ~1.5-2x the frames/s of 32 (docs/training.md § Speed)
+  rollout_steps: 25  # NaviSTAR num_steps 50; the same 1600 frames and 800-frame minibatches as 32 x 50, GAE bootstrapped after 25 steps
+  total_frames: 200000  # 125 iterations, ~10 min on one thread (NaviSTAR: 20e6 steps); where the curves flatten: docs/training.md § Learning curves
   lr: 1.0e-3  # NaviSTAR's 4e-5 needs millions of frames; 1e-3 (constant) learns in ~100 iterations here
 train:  # loop cadence
   checkpoint_every: 10  # iterations between checkpoints
-  eval_every: 25  # iterations between validations
+  eval_every: 10  # iterations between validations (16k frames: the learning curve's resolution)
   eval_episodes: 50  # validation episodes

@@ -20,7 +20,8 @@ model:  # the same small encoder for all four (the full-size star is ~4x slower 
   critic:  # value head
     hidden: [64, 64]  # value MLP
 algo:  # the shared budget
-  num_envs: 32  # envs per batch: 1600 frames per iteration
+  num_envs: 64  # envs per batch (as experiment=navistar)
+  rollout_steps: 25  # 64 x 25 = 1600 frames per iteration
   total_frames: 160000  # frames per run (100 iterations)
   lr: 1.0e-3  # the demo's learning rate (NaviSTAR's 4e-5 needs millions of frames)
 env:  # identical conditions for the four rows: constant preferences (experiment=navidiff alone draws them)
@@ -30,7 +31,7 @@ env:  # identical conditions for the four rows: constant preferences (experiment
     speed_fraction_range: [1.0, 1.0]  # full speed
 train:  # loop cadence
   checkpoint_every: 10  # iterations between checkpoints
-  eval_every: 25  # iterations between validations
+  eval_every: 10  # iterations between validations
   eval_episodes: 50  # validation episodes
 hydra:  # the sweep itself
   sweeper:  # basic sweeper: the cartesian product below, one job each

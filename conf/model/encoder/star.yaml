@@ -13,3 +13,4 @@ spatial_layers: 1  # layers of the spatial block (per frame, over the N+1 agent 
 temporal_layers: 1  # layers of the causal temporal block (per agent, over the T frames)
 fusion_layers: 1  # layers of the fusion block (over the 2(N+1) tokens {Y_S, Y_T} of the last frame)
 stacked: false  # true: temporal block runs on the spatial outputs of every frame (NaviSTAR order, ~2x cost); false: parallel branches
+fast: true  # robot-only last fusion layer for robot_feat consumers, transpose-free temporal attention (same numbers to float rounding); false: reference

@@ -17,10 +17,11 @@ the Planner needs (T, N, frames, robot and env settings). Loading needs only tor
 
     ep = torch.export.load(path); action = ep.module()(robot_rc, agents_rc, mask, is_static, preference)
 
-Policies with a port-Hamiltonian stage (experiments ``navistar_ph``, ``navidiff``) are refused:
-the PH layer takes ``torch.autograd.grad`` of its Hamiltonian at inference time, which
-``torch.export`` does not capture into an inference graph. They deploy eagerly
-(``Planner.from_checkpoint``).
+Policies with a port-Hamiltonian stage (experiments ``navistar_ph``, ``navidiff``) export on the
+layer's fast path (``model.ph.fast: true``, the default), whose dH/dx is written in closed form. Its
+reference path (``fast: false`` or ``debug``) takes ``torch.autograd.grad`` of the Hamiltonian at
+inference time, which ``torch.export`` does not capture: such a policy is refused and deploys
+eagerly (``Planner.from_checkpoint``).
 """
 from __future__ import annotations
 
@@ -76,11 +77,12 @@ class PolicyCore(nn.Module):
         seq, dist = actor.module[0], actor.module[-1]
         self.stages = nn.ModuleList(m.module for m in _leaves(seq))
         self._keys = [(list(m.in_keys), list(m.out_keys)) for m in _leaves(seq)]
-        if any(isinstance(m, PortHamiltonianStage) for m in self.stages):
+        if any(isinstance(m, PortHamiltonianStage) and not (m.layer.fast and not m.layer.debug) for m in self.stages):
             raise ExportError(
-                "export: this policy has a port-Hamiltonian stage (experiments navistar_ph / navidiff); its layer "
-                "differentiates the Hamiltonian with torch.autograd.grad at inference, which torch.export cannot "
-                "capture. Deploy it eagerly: Planner.from_checkpoint(policy.pt)")
+                "export: this policy's port-Hamiltonian stage runs its reference path (model.ph.fast=false or "
+                "debug), which differentiates the Hamiltonian with torch.autograd.grad at inference; torch.export "
+                "cannot capture that. Set the layer's fast path (stage.layer.fast = True: the same actions, closed-form "
+                "dH/dx) or deploy it eagerly: Planner.from_checkpoint(policy.pt)")
         self.mixture = dist.distribution_class is UniformTanhMixture
         if not self.mixture and dist.distribution_class is not BoxTanhNormal:
             raise ExportError(f"export: unsupported action distribution {dist.distribution_class.__name__} "

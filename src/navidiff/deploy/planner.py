@@ -335,7 +335,7 @@ class Planner:
 
 def _rebuild(actor_state: Mapping[str, Tensor], config: Any) -> DeployPolicy:
     """A training checkpoint's actor, rebuilt from its config on a one-env training env, as a DeployPolicy."""
-    from navidiff.train.on_policy import make_models, make_train_env
+    from navidiff.train.loop import make_models, make_train_env
 
     cfg = OmegaConf.create(config if not isinstance(config, DictConfig) else OmegaConf.to_container(config))
     cfg.algo.num_envs = 1

@@ -113,13 +113,18 @@ def table_markdown(results: Iterable[dict[str, Any]]) -> str:
 _ALGO = {"ppo": "PPO", "sac": "SAC", "rlhf": "RLHF + SAC"}
 
 
+def train_log(folder: str | Path) -> list[dict[str, str]]:
+    """The rows of ``<folder>/train.csv`` (docs/training.md, *Logged columns*); [] when it is missing or empty."""
+    log = Path(folder) / "train.csv"
+    if not log.exists():
+        return []
+    with log.open() as f:
+        return list(csv.DictReader(f))
+
+
 def _stage(folder: Path) -> dict[str, Any] | None:
     """One training stage of a run folder: its algorithm, frames and wall-clock from train.csv and config.yaml."""
-    log, conf = folder / "train.csv", folder / "config.yaml"
-    if not log.exists():
-        return None
-    with log.open() as f:
-        rows = list(csv.DictReader(f))
+    rows, conf = train_log(folder), folder / "config.yaml"
     if not rows:
         return None
     algo = ((yaml.safe_load(conf.read_text()) or {}).get("algo") or {}).get("name") if conf.exists() else None

@@ -105,6 +105,14 @@ class ConcatSquashLinear(nn.Module):
     def forward(self, x: Tensor, ctx: Tensor) -> Tensor:
         return self.layer(x) * torch.sigmoid(self.gate(ctx)) + self.shift(ctx)
 
+    def split_context(self, base: Tensor, step: Tensor) -> tuple[Tensor, Tensor]:
+        """gate and shift pre-activations of ``ctx = [base, step]`` as two products: base (*b, 1, c0) once per
+        denoising pass, step (c - c0,) (the step embedding, one per step) as a vector -> (*b, 1, o) each."""
+        c0 = base.shape[-1]
+        w_g, w_s = self.gate.weight, self.shift.weight
+        gate = F.linear(base, w_g[:, :c0], self.gate.bias) + F.linear(step, w_g[:, c0:])
+        return gate, F.linear(base, w_s[:, :c0]) + F.linear(step, w_s[:, c0:])
+
 
 class EpsNet(nn.Module):
     """ConcatSquash noise predictor: x (B, K, A), t (int or (B,)), robot_feat (B, d), cond (B, c) -> eps (B, K, A).
@@ -144,6 +152,21 @@ class EpsNet(nn.Module):
         ctx = self.context(t, robot_feat, cond)
         for k, layer in enumerate(self.layers):
             x = layer(x, ctx)
+            if k < len(self.layers) - 1:
+                x = F.silu(x)
+        return x
+
+    def base_context(self, robot_feat: Tensor, cond: Tensor | None) -> Tensor:
+        """The step-independent part ``[robot_feat, cond_embedding]`` (B, 1, c0) of `context`."""
+        return self.context(0, robot_feat, cond)[..., : -self.time_embed]
+
+    def step(self, x: Tensor, t: int, base: Tensor) -> Tensor:
+        """`forward` at an integer step t shared by the batch, from `base_context` (computed once per
+        denoising pass; the step embedding enters each layer as one vector product): the same numbers."""
+        emb = time_embedding(torch.tensor(t, device=x.device), self.time_embed).to(x.dtype)
+        for k, layer in enumerate(self.layers):
+            gate, shift = layer.split_context(base, emb)
+            x = layer.layer(x) * torch.sigmoid(gate) + shift
             if k < len(self.layers) - 1:
                 x = F.silu(x)
         return x
@@ -236,8 +259,9 @@ class LeapfrogHead(nn.Module):
 
     def denoise(self, x: Tensor, robot_feat: Tensor, cond: Tensor | None) -> Tensor:
         """``leap`` reverse steps t = leap-1, ..., 0 from x_kappa (B, K, A) -> x_0 (B, K, A)."""
+        base = self.eps_net.base_context(robot_feat, cond)  # robot_feat and I_C enter once, not once a step
         for t in reversed(range(self.leap)):
-            eps_hat = self.eps_net(x, t, robot_feat, cond)
+            eps_hat = self.eps_net.step(x, t, base)
             x = self.schedule.p_sample(x, t, eps_hat, noise_scale=self.noise_scale)
         return x
 

@@ -59,18 +59,51 @@ class AttentionBlock(nn.Module):
         self.proj = nn.Linear(d_model, d_model)
         self.ffn = nn.Sequential(nn.Linear(d_model, ffn), nn.ReLU(), nn.Linear(ffn, d_model))
 
-    def forward(self, x: Tensor, allowed: Tensor, last_only: bool = False) -> Tensor:
+    def forward(self, x: Tensor, allowed: Tensor, last_only: bool = False, queries: slice | None = None) -> Tensor:
         """x (S, L, d), allowed bool (S, 1, L, L)-broadcastable (query, key) -> (S, L, d).
 
         ``last_only``: only the last position is a query -> (S, 1, d) (saves the FFN on the others).
+        ``queries``: only these positions are queries -> (S, Q, d); their q projection alone is computed
+        (the fast path's fusion layer, which needs the robot's two tokens only).
         """
         s, l, d = x.shape
-        q, k, v = self.qkv(self.ln1(x)).view(s, l, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
-        if last_only:
-            q, allowed, x = q[:, :, -1:], allowed[..., -1:, :], x[:, -1:]
+        if queries is not None:
+            h = self.ln1(x)
+            w_q, w_kv = self.qkv.weight.split([d, 2 * d])
+            b_q, b_kv = self.qkv.bias.split([d, 2 * d])
+            k, v = F.linear(h, w_kv, b_kv).view(s, l, 2, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
+            x = x[:, queries]
+            q = F.linear(h[:, queries], w_q, b_q).view(s, x.shape[1], self.heads, d // self.heads).transpose(1, 2)
+            allowed = allowed[..., queries, :]
+        else:
+            q, k, v = self.qkv(self.ln1(x)).view(s, l, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
+            if last_only:
+                q, allowed, x = q[:, :, -1:], allowed[..., -1:, :], x[:, -1:]
         a = F.scaled_dot_product_attention(q, k, v, attn_mask=allowed)
         x = x + self.proj(a.transpose(1, 2).reshape(s, x.shape[1], d))
         return x + self.ffn(self.ln2(x))
+
+    def last_frame_query(self, x: Tensor, allowed: Tensor) -> Tensor:
+        """Causal attention of the last frame over all frames, in the (B, T, M, d) layout: no transposes.
+
+        x (B, T, M, d), allowed (B, T, M) bool (key (t, m) takes part; the query's own key always does)
+        -> (B, M, d); equals ``forward`` on ``x.transpose(1, 2)`` sequences with ``last_only=True``.
+        The single-query attention is written as broadcast products (cheaper than SDPA with one query).
+        """
+        b, t, m, d = x.shape
+        hd = d // self.heads
+        h = self.ln1(x)
+        (w_q, w_k, w_v), (b_q, b_k, b_v) = self.qkv.weight.split(d), self.qkv.bias.split(d)
+        q = F.linear(h[:, -1], w_q, b_q).view(b, 1, m, self.heads, hd)
+        k = F.linear(h, w_k, b_k).view(b, t, m, self.heads, hd)  # separate products: contiguous k and v
+        v = F.linear(h, w_v, b_v).view(b, t, m, self.heads, hd)
+        score = (k * q).sum(-1) * hd ** -0.5  # (B, T, M, heads)
+        own = torch.zeros(t, 1, dtype=torch.bool, device=x.device)
+        own[-1] = True
+        score = score.masked_fill(~(allowed | own).unsqueeze(-1), float("-inf"))
+        a = (torch.softmax(score, dim=1).unsqueeze(-1) * v).sum(1)  # (B, M, heads, hd)
+        y = x[:, -1] + self.proj(a.reshape(b, m, d))
+        return y + self.ffn(self.ln2(y))
 
 
 class AttentionStack(nn.Module):
@@ -81,10 +114,12 @@ class AttentionStack(nn.Module):
         self.blocks = nn.ModuleList(AttentionBlock(d_model, heads, ffn) for _ in range(layers))
         self.norm = nn.LayerNorm(d_model)
 
-    def forward(self, x: Tensor, allowed: Tensor, last_only: bool = False) -> Tensor:
-        """x (S, L, d), allowed (S, 1, L, L)-broadcastable -> (S, L, d), or (S, 1, d) if ``last_only``."""
+    def forward(self, x: Tensor, allowed: Tensor, last_only: bool = False, queries: slice | None = None) -> Tensor:
+        """x (S, L, d), allowed (S, 1, L, L)-broadcastable -> (S, L, d), or (S, 1, d) if ``last_only``, or
+        (S, Q, d) for ``queries`` (both apply to the last layer only)."""
         for i, block in enumerate(self.blocks):
-            x = block(x, allowed, last_only and i == len(self.blocks) - 1)
+            last = i == len(self.blocks) - 1
+            x = block(x, allowed, last_only and last, queries if last else None)
         return self.norm(x)
 
 
@@ -128,11 +163,13 @@ class SpatialTemporalEncoder(nn.Module):
         temporal_layers: int = 1,
         fusion_layers: int = 1,
         stacked: bool = False,
+        fast: bool = True,
     ) -> None:
         super().__init__()
         if d_model % heads:
             raise ValueError(f"encoder.d_model={d_model} must be divisible by encoder.heads={heads}")
         self.n_agents, self.history, self.d_model, self.stacked = n_agents, history, d_model, bool(stacked)
+        self.fast = bool(fast)  # the fast path (`robot_features`, layout-preserving temporal attention); False: reference
         self.robot_embed = nn.Sequential(nn.Linear(robot_dim, d_model), nn.ReLU())
         self.agent_embed = nn.Sequential(nn.Linear(agent_dim + 1, d_model), nn.ReLU())
         self.type_embed = nn.Embedding(3, d_model)
@@ -152,6 +189,11 @@ class SpatialTemporalEncoder(nn.Module):
         if t != self.time_embed.num_embeddings:
             raise ValueError(f"SpatialTemporalEncoder built for T={self.time_embed.num_embeddings} frames, got {t}")
         valid = torch.cat([mask.new_ones(b, t, 1), mask], dim=-1)
+        if self.fast:  # the same rows as the lookup below, selected without an index tensor
+            e = self.type_embed.weight
+            agent = torch.where(tokens[..., -1:] > 0.5, e[STATIC_TYPE], e[HUMAN_TYPE])
+            x = torch.cat([(self.robot_embed(robot) + e[ROBOT_TYPE]).unsqueeze(2), self.agent_embed(tokens) + agent], 2)
+            return batch, x + self.time_embed.weight[:, None, :], valid
         kind = torch.cat([tokens.new_full((b, t, 1), ROBOT_TYPE), HUMAN_TYPE + tokens[..., -1]], -1)
         x = torch.cat([self.robot_embed(robot).unsqueeze(2), self.agent_embed(tokens)], dim=2)
         return batch, x + self.type_embed(kind.long()) + self.time_embed.weight[:, None, :], valid
@@ -163,31 +205,50 @@ class SpatialTemporalEncoder(nn.Module):
 
     def _temporal(self, x: Tensor, valid: Tensor, last_only: bool) -> Tensor:
         """x (B, T, M, d), valid (B, T, M) -> Y_T (B, T, M, d), or (B, 1, M, d) if ``last_only``."""
+        if last_only and self.fast and len(self.temporal.blocks) == 1:
+            return self.temporal.norm(self.temporal.blocks[0].last_frame_query(x, valid)).unsqueeze(1)
         b, t, m, d = x.shape
         causal = torch.ones(t, t, dtype=torch.bool, device=x.device).tril()
         allowed = key_mask(valid.transpose(1, 2).reshape(b * m, t)) & causal
         y = self.temporal(x.transpose(1, 2).reshape(b * m, t, d), allowed, last_only)
         return y.view(b, m, -1, d).transpose(1, 2)
 
-    def _fuse(self, y_s: Tensor, y_t: Tensor, valid: Tensor) -> Tensor:
-        """Y_S, Y_T (S, M, d), valid (S, M) -> Y_F (S, M, d), zero rows where not valid."""
+    def _fuse(self, y_s: Tensor, y_t: Tensor, valid: Tensor, robot_only: bool = False) -> Tensor:
+        """Y_S, Y_T (S, M, d), valid (S, M) -> Y_F (S, M, d), zero rows where not valid; (S, d) of the
+        robot only if ``robot_only`` (the last fusion layer then has the robot's two tokens as its only queries)."""
         m = y_s.shape[1]
         z = torch.cat([y_s + self.source_embed.weight[0], y_t + self.source_embed.weight[1]], dim=1)
-        z = self.fusion(z, key_mask(torch.cat([valid, valid], dim=1)))
+        allowed = key_mask(torch.cat([valid, valid], dim=1))
+        if robot_only:  # tokens 0 (Y_S of the robot) and m (Y_T of the robot)
+            z = self.fusion(z, allowed, queries=slice(0, m + 1, m))
+            return self.out(torch.cat([z[:, 0], z[:, 1]], dim=-1))
+        z = self.fusion(z, allowed)
         y_f = self.out(torch.cat([z[:, :m], z[:, m:]], dim=-1))
         return y_f * valid.unsqueeze(-1).to(y_f.dtype)
+
+    def _last_frame(self, x: Tensor, valid: Tensor) -> tuple[Tensor, Tensor]:
+        """Embedded tokens -> Y_S, Y_T (B, M, d) of the last frame."""
+        if self.stacked:
+            y_s = self._spatial(x, valid)
+            return y_s[:, -1], self._temporal(y_s, valid, last_only=True)[:, -1]
+        return self._spatial(x[:, -1:], valid[:, -1:])[:, 0], self._temporal(x, valid, last_only=True)[:, -1]
+
+    def robot_features(self, robot: Tensor, agents: Tensor, mask: Tensor, is_static: Tensor) -> Tensor:
+        """-> robot_feat (*b, d) alone (= ``forward(...)[1]``), for heads that read no other agent's row.
+
+        Fast path: the last fusion layer computes the robot's two queries only (of 2M); the reference
+        (``fast=False``) runs ``forward``.
+        """
+        if not self.fast:
+            return self.forward(robot, agents, mask, is_static)[1]
+        batch, x, valid = self._embed(robot, agents, mask, is_static)
+        y_s, y_t = self._last_frame(x, valid)
+        return self._fuse(y_s, y_t, valid[:, -1], robot_only=True).reshape(*batch, self.d_model)
 
     def forward(self, robot: Tensor, agents: Tensor, mask: Tensor, is_static: Tensor) -> tuple[Tensor, Tensor]:
         """-> agent_feat (*b, N+1, d), robot_feat (*b, d) at the last frame."""
         batch, x, valid = self._embed(robot, agents, mask, is_static)
-        if self.stacked:
-            y_s = self._spatial(x, valid)
-            y_t = self._temporal(y_s, valid, last_only=True)[:, -1]
-            y_s = y_s[:, -1]
-        else:
-            y_s = self._spatial(x[:, -1:], valid[:, -1:])[:, 0]
-            y_t = self._temporal(x, valid, last_only=True)[:, -1]
-        y_f = self._fuse(y_s, y_t, valid[:, -1])
+        y_f = self._fuse(*self._last_frame(x, valid), valid[:, -1])
         return y_f.reshape(*batch, *y_f.shape[1:]), y_f[:, 0].reshape(*batch, self.d_model)
 
     def frames(self, robot: Tensor, agents: Tensor, mask: Tensor, is_static: Tensor) -> Tensor:

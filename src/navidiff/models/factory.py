@@ -26,7 +26,7 @@ from torchrl.modules import ProbabilisticActor, ValueOperator
 
 from navidiff import keys
 from navidiff.models.encoder import MLPEncoder, SpatialTemporalEncoder
-from navidiff.models.heads import ACTIVATIONS, BoxTanhNormal, GaussianHead, ValueNet
+from navidiff.models.heads import ACTIVATIONS, BoxTanhNormal, GaussianHead, RobotFeatures, ValueNet
 from navidiff.models.port_hamiltonian import PortHamiltonianLayer
 from navidiff.models.condition import ConditionEncoder
 from navidiff.models.diffusion import LeapfrogHead
@@ -109,12 +109,13 @@ def make_star_encoder(
     temporal_layers: int = 1,
     fusion_layers: int = 1,
     stacked: bool = False,
+    fast: bool = True,
 ) -> SpatialTemporalEncoder:
     """`SpatialTemporalEncoder` (``model/encoder=star``); ``history`` 0 is read as one frame."""
     _check_ints("encoder(star)", d_model=d_model, heads=heads, ffn=ffn, spatial_layers=spatial_layers,
                 temporal_layers=temporal_layers, fusion_layers=fusion_layers)
     return SpatialTemporalEncoder(n_agents, robot_dim, agent_dim, history, d_model, heads, ffn,
-                                  spatial_layers, temporal_layers, fusion_layers, stacked)
+                                  spatial_layers, temporal_layers, fusion_layers, stacked, fast)
 
 
 def make_mlp_encoder(
@@ -160,7 +161,7 @@ def make_gaussian_actor(
 ) -> ProbabilisticActor:
     """TanhNormal policy in the action box (``model/actor=gaussian``).
 
-    Chain: encoder obs -> ``agent_feat`` (*b, N+1, d), ``robot_feat`` (*b, d); `GaussianHead`
+    Chain: encoder obs -> ``robot_feat`` (*b, d) (and ``agent_feat`` (*b, N+1, d) with a PH stage); `GaussianHead`
     ``robot_feat`` -> ``loc``, ``scale`` (*b, A); `BoxTanhNormal` in ``[low, high]`` of
     ``action_spec`` -> ``action`` (*b, A) and ``action_log_prob`` (*b,) (``return_log_prob=True``).
 
@@ -179,7 +180,7 @@ def make_gaussian_actor(
     if activation not in ACTIVATIONS:
         raise ValueError(f"actor.activation={activation!r}: allowed: {sorted(ACTIVATIONS)}")
     low, high = _box(action_spec)
-    enc = TensorDictModule(encoder, in_keys=encoder_in_keys(history), out_keys=[keys.AGENT_FEAT, keys.ROBOT_FEAT])
+    enc = _encoder_stage(encoder, encoder_in_keys(history), agents=ph is not None)
     head_args = (encoder.d_model, low.numel(), tuple(hidden), activation, state_dependent_scale, init_scale,
                  min_scale, loc_bound)
     if ph is None:
@@ -198,6 +199,14 @@ def make_gaussian_actor(
         log_prob_key=keys.ACTION_LOG_PROB,
         default_interaction_type=interaction,
     )
+
+
+def _encoder_stage(encoder: nn.Module, obs: list[NestedKey], agents: bool) -> TensorDictModule:
+    """The actor's encoder stage: ``agent_feat`` and ``robot_feat`` when a later stage reads every agent's row
+    (the PH layer), else ``robot_feat`` alone (`RobotFeatures`: the encoder's cheaper robot-only path)."""
+    if agents:
+        return TensorDictModule(encoder, in_keys=obs, out_keys=[keys.AGENT_FEAT, keys.ROBOT_FEAT])
+    return TensorDictModule(RobotFeatures(encoder), in_keys=obs, out_keys=[keys.ROBOT_FEAT])
 
 
 def _interaction(value: str) -> InteractionType:
@@ -231,7 +240,7 @@ def make_diffusion_actor(
 ) -> ProbabilisticActor:
     """Leapfrog diffusion actor (``model/actor=diffusion``; NaviSTAR+Diff, and NaviDIFF with ``ph``).
 
-    Chain: encoder -> ``agent_feat``, ``robot_feat``; `ConditionEncoder` (``preference``, agents of
+    Chain: encoder -> ``robot_feat`` (and ``agent_feat`` with a PH stage); `ConditionEncoder` (``preference``, agents of
     the newest frame) -> ``cond`` = I_C; [PH stage -> ``ph_action`` ...]; `LeapfrogStage` ->
     ``cand_actions`` (*b, K, 2), ``led_mu``, ``led_logvar``; `ScaleHead` -> ``scale`` (*b, 2);
     `UniformTanhMixture` over the K candidates in the action box -> ``action``, ``action_log_prob``.
@@ -240,7 +249,7 @@ def make_diffusion_actor(
     interaction = _interaction(default_interaction_type)
     low, high = _box(action_spec)
     obs = encoder_in_keys(history)
-    enc = TensorDictModule(encoder, in_keys=obs, out_keys=[keys.AGENT_FEAT, keys.ROBOT_FEAT])
+    enc = _encoder_stage(encoder, obs, agents=ph is not None)
     cond_net = ConditionEncoder(agent_dim, history, width=cond_width)
     cond = TensorDictModule(cond_net, in_keys=[keys.PREFERENCE, *obs[1:]], out_keys=[keys.COND])
     head = LeapfrogHead(encoder.d_model, cond_net.out_dim, low.numel(), candidates, steps, beta_start, beta_end,
@@ -303,6 +312,7 @@ def make_port_hamiltonian(
     force_scale: float = 10.0,
     r0: float = 0.0,
     debug: bool = False,
+    fast: bool = True,
 ) -> TensorDictModule:
     """`PortHamiltonianStage` as a TensorDictModule (``model/ph=port_hamiltonian``).
 
@@ -313,7 +323,7 @@ def make_port_hamiltonian(
     if kinematics != "holonomic":
         raise ValueError(f"model.ph=port_hamiltonian needs env.robot.kinematics='holonomic' (its command is a "
                          f"velocity v + T u), got {kinematics!r}; use model/ph=none for unicycle robots")
-    layer = PortHamiltonianLayer(feat_dim, hidden, time_step, barrier_length, force_scale, r0, debug)
+    layer = PortHamiltonianLayer(feat_dim, hidden, time_step, barrier_length, force_scale, r0, debug, fast)
     obs = encoder_in_keys(history)
     out = [keys.PH_ACTION, keys.PH_FORCE, keys.PH_ENERGY] + ([keys.PH_R, keys.PH_J, keys.PH_GRAD_H] if debug else [])
     return TensorDictModule(PortHamiltonianStage(layer, history), in_keys=[*obs, keys.AGENT_FEAT, keys.PREFERENCE],

@@ -111,4 +111,22 @@ class ValueNet(nn.Module):
 
     def forward(self, robot: Tensor, agents: Tensor, mask: Tensor, is_static: Tensor) -> Tensor:
         """Encoder inputs (see `navidiff.models.encoder`) -> value (*b, 1)."""
-        return self.mlp(self.encoder(robot, agents, mask, is_static)[1])
+        return self.mlp(robot_features(self.encoder, robot, agents, mask, is_static))
+
+
+class RobotFeatures(nn.Module):
+    """An encoder's ``robot_feat`` (*b, d) alone, for actors whose heads read no other agent's row."""
+
+    def __init__(self, encoder: nn.Module) -> None:
+        super().__init__()
+        self.encoder = encoder
+        self.d_model = encoder.d_model
+
+    def forward(self, robot: Tensor, agents: Tensor, mask: Tensor, is_static: Tensor) -> Tensor:
+        return robot_features(self.encoder, robot, agents, mask, is_static)
+
+
+def robot_features(encoder: nn.Module, *obs: Tensor) -> Tensor:
+    """``encoder.robot_features(*obs)`` where the encoder has that cheaper path, else ``encoder(*obs)[1]``."""
+    fn = getattr(encoder, "robot_features", None)
+    return fn(*obs) if fn is not None else encoder(*obs)[1]

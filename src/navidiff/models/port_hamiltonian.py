@@ -12,9 +12,16 @@ Because J and R couple agents through the p-rows only and the robot keeps its ph
 q-rows of the closed loop equal p_0 and the IDA-PBC matching is exact. Passivity holds for this modelled
 closed loop only; real humans follow ORCA / social force, so it is no stability guarantee in the env.
 
-The layer differentiates H with autograd, also when called under ``torch.no_grad()`` (TorchRL collectors):
-it re-enables grad internally and only builds a second-order graph when the caller is in grad mode.
-It cannot run under ``torch.inference_mode()``.
+Two paths give the same action, force and energy (to float rounding; tests/test_port_hamiltonian.py):
+
+* ``fast`` (the default when not ``debug``): the command needs only the robot's row of (J - R) dH/dx,
+  so only the 2M pair features (0, j) and (j, 0) are built (not M^2) and dH/dx is written in closed
+  form (`robot_row_context`, `closed_form_grad`). No autograd at run time: it runs under
+  ``torch.inference_mode()`` and can be captured by ``torch.export``.
+* the reference (``fast=False`` or ``debug``): the full context (every pair) and dH/dx by autograd,
+  also when called under ``torch.no_grad()`` (it re-enables grad internally and only builds a
+  second-order graph when the caller is in grad mode); it cannot run under ``torch.inference_mode()``.
+  ``closed_loop`` and ``matrices`` (every agent's flow, dense R and J) use it.
 """
 from __future__ import annotations
 
@@ -65,6 +72,40 @@ class PHContext(NamedTuple):
     h0: Tensor  # (B, d) robot feature, input of U_res
 
 
+class RobotRow(NamedTuple):
+    """The robot's row of the pair terms (fast path): s_0j (B, M) and A_0j (B, M), zero at j = 0 and padded j."""
+
+    s: Tensor
+    A: Tensor
+
+
+def silu_grad(a: Tensor) -> Tensor:
+    """d silu(a) / da = sigmoid(a) (1 + a (1 - sigmoid(a)))."""
+    sig = torch.sigmoid(a)
+    return sig * (1.0 + a * (1.0 - sig))
+
+
+def mlp_input_grad(mlp: nn.Sequential, x: Tensor) -> tuple[Tensor, Tensor]:
+    """A `make_mlp` ``silu`` MLP with one output: x (B, i) -> (y (B, 1), dy/dx (B, i)) by hand-written backprop.
+
+    Differentiable w.r.t. the weights (the second-order terms the autograd path builds with create_graph).
+    """
+    linears = [m for m in mlp if isinstance(m, nn.Linear)]
+    if any(not isinstance(m, (nn.Linear, nn.SiLU)) for m in mlp) or linears[-1].out_features != 1:
+        raise TypeError("mlp_input_grad: needs Linear / SiLU layers and one output")
+    pre: list[Tensor] = []
+    h = x
+    for layer in linears[:-1]:
+        a = layer(h)
+        pre.append(a)
+        h = F.silu(a)
+    y = linears[-1](h)
+    g = linears[-1].weight.expand(x.shape[0], -1)  # dy/dh_last (B, hidden)
+    for layer, a in zip(reversed(linears[:-1]), reversed(pre)):
+        g = (g * silu_grad(a)) @ layer.weight
+    return y, g
+
+
 class PortHamiltonianLayer(nn.Module):
     """(q, p (B, M, 2), radius, mask (B, M), feat (B, M, d), goal (B, 2), v_max, social_distance (B,))
     -> {"action": (B, 2), "force": (B, 2), "energy": (B,)} (+ "R", "J": (B, 4M, 4M), "grad_H": (B, M, 4)
@@ -96,6 +137,7 @@ class PortHamiltonianLayer(nn.Module):
         force_scale: float = 10.0,
         r0: float = 0.0,
         debug: bool = False,
+        fast: bool = True,
     ) -> None:
         super().__init__()
         for name, value in (("feat_dim", feat_dim), ("hidden", hidden)):
@@ -110,6 +152,7 @@ class PortHamiltonianLayer(nn.Module):
         self.feat_dim, self.hidden = int(feat_dim), int(hidden)
         self.time_step, self.barrier_length = float(time_step), float(barrier_length)
         self.force_scale, self.r0, self.debug = float(force_scale), float(r0), bool(debug)
+        self.fast = bool(fast)  # robot-row context + closed-form dH/dx (debug always takes the reference path)
         fd, hd = self.feat_dim, self.hidden
         self.pair_net = make_mlp(2 * fd + 3, [hd], hd, "silu", out_gain=1.0)  # F_ij
         self.f_R = make_mlp(hd, [hd, hd], 1, "silu", out_gain=0.01)  # s_ij from F_ij + F_ji
@@ -222,6 +265,77 @@ class PortHamiltonianLayer(nn.Module):
         j_can, p_p = self._j_can.to(ctx.s.dtype), self._p_p.to(ctx.s.dtype)
         return kron_blocks(laplacian, lam), kron_blocks(eye, j_can) + kron_blocks(ctx.A, p_p)
 
+    def robot_row_context(
+        self, q: Tensor, radius: Tensor, mask: Tensor, feat: Tensor, goal: Tensor, social_distance: Tensor
+    ) -> tuple[PHContext, RobotRow]:
+        """`context` restricted to what the robot's command needs: per-agent terms for every agent, pair
+        terms for the pairs (0, j) and (j, 0) only (2M pair features instead of M^2).
+
+        The returned PHContext has ``s`` and ``A`` set to None (the full matrices are never built); the
+        robot's rows are in `RobotRow`. Every value equals the corresponding entry of `context`.
+        """
+        mask = mask.bool().clone()
+        mask[:, 0] = True
+        q = torch.where(mask.unsqueeze(-1), q, torch.zeros_like(q))
+        h = torch.where(mask.unsqueeze(-1), feat, torch.zeros_like(feat))
+        rho = torch.where(mask, radius, torch.zeros_like(radius))
+        is_robot = torch.zeros_like(mask)
+        is_robot[:, 0] = True
+        pair0 = (mask & ~is_robot).to(q.dtype)  # (B, M): pair (0, j) exists
+        dq0 = q - q[:, :1]  # [b, j] = q_j - q_0 (the reference's dq[b, 0, j]); dq[b, j, 0] = -dq0
+        h0 = h[:, :1].expand_as(h)
+        pair_in = torch.stack([torch.cat([h0, h, dq0, smooth_norm(dq0).unsqueeze(-1)], dim=-1),
+                               torch.cat([h, h0, -dq0, smooth_norm(-dq0).unsqueeze(-1)], dim=-1)], dim=1)
+        feats = self.pair_net(pair_in)  # (B, 2, M, hidden): F_0j, F_j0
+        f_0j, f_j0 = feats[:, 0], feats[:, 1]
+        s = F.softplus(self.f_R(f_0j + f_j0).squeeze(-1)) * pair0
+        g = self.f_J(feats).squeeze(-1)
+        a = (g[:, 0] - g[:, 1]) * pair0
+        w = self.force_scale * F.softplus(self.f_w(f_0j).squeeze(-1)) * pair0
+        raw = self.agent_head(h)
+        maskf = mask.to(q.dtype)
+        d = F.softplus(raw[..., 0]) * maskf
+        mu = torch.where(is_robot, torch.ones_like(maskf), F.softplus(raw[..., 1])) * maskf
+        k_g = self.force_scale * F.softplus(raw[:, 0, 2])
+        ctx = PHContext(mask, None, d, None, self.lambda_p, mu, k_g, w, rho, social_distance, goal, h[:, 0])
+        return ctx, RobotRow(s, a)
+
+    def closed_form_grad(self, q: Tensor, p: Tensor, ctx: PHContext) -> tuple[Tensor, Tensor]:
+        """q, p (B, M, 2) -> H (B,), dH/dx (B, M, 4) [dq, dp] written out (the same terms as `hamiltonian`).
+
+        dH/dp_i = mu_i p_i; dH/dq_n (n >= 1) = -w_n sigmoid(-gap_n / l) u_n with u_n = (q_n - q_0) / |q_n - q_0|_eps;
+        dH/dq_0 = k_g e / sqrt(|e|^2 + 1) + sum_n w_n sigmoid(-gap_n / l) u_n + softplus'(r) dr/de (e = q_0 - goal,
+        r the U_res MLP); padded agents get 0.
+        """
+        keep = ctx.mask.unsqueeze(-1)
+        q = torch.where(keep, q, torch.zeros_like(q))
+        p = torch.where(keep, p, torch.zeros_like(p))
+        kinetic = 0.5 * (ctx.mu * p.pow(2).sum(-1)).sum(-1)
+        e_goal = q[:, 0] - ctx.goal
+        root = torch.sqrt(e_goal.pow(2).sum(-1) + 1.0)
+        u_goal = ctx.k_g * (root - 1.0)
+        ell = self.barrier_length
+        rel = q - q[:, :1]
+        dist = smooth_norm(rel)
+        gap = dist - ctx.rho[:, :1] - ctx.rho - ctx.delta.unsqueeze(-1)
+        u_soc = (ctx.w * ell * F.softplus(-gap / ell)).sum(-1)
+        push = (ctx.w * torch.sigmoid(-gap / ell) / dist).unsqueeze(-1) * rel  # (B, M, 2) = -dU_soc/dq_n
+        r, dr = mlp_input_grad(self.res_net, torch.cat([ctx.h0, e_goal], dim=-1))
+        u_res = F.softplus(r.squeeze(-1))
+        g_res = torch.sigmoid(r) * dr[:, -2:]
+        g_q0 = (ctx.k_g / root).unsqueeze(-1) * e_goal + push.sum(1) + g_res
+        g_q = torch.cat([g_q0.unsqueeze(1), -push[:, 1:]], dim=1)
+        g_p = ctx.mu.unsqueeze(-1) * p
+        grad = torch.where(keep, torch.cat([g_q, g_p], dim=-1), torch.zeros_like(torch.cat([g_q, g_p], dim=-1)))
+        return kinetic + u_goal + u_soc + u_res, grad
+
+    def robot_force(self, grad_h: Tensor, ctx: PHContext, row: RobotRow) -> Tensor:
+        """The robot's p-rows of (J - R) dH/dx (B, 2) from its pair rows: -dH/dq_0 + sum_j A_0j dH/dp_j
+        - lambda_p ((d_0 + sum_j s_0j) dH/dp_0 - sum_j s_0j dH/dp_j)."""
+        g_q0, g_p = grad_h[:, 0, :2], grad_h[..., 2:]
+        damped = (ctx.d[:, 0] + row.s.sum(-1)).unsqueeze(-1) * g_p[:, 0] - (row.s.unsqueeze(-1) * g_p).sum(1)
+        return -g_q0 + (row.A.unsqueeze(-1) * g_p).sum(1) - ctx.lambda_p * damped
+
     def forward(
         self,
         q: Tensor,
@@ -235,6 +349,11 @@ class PortHamiltonianLayer(nn.Module):
     ) -> dict[str, Tensor]:
         """See the class docstring for shapes; returns the dict of action, force, energy (+ debug)."""
         _check_shapes(q, p, radius, mask, feat, goal, v_max, social_distance, self.feat_dim)
+        if self.fast and not self.debug:
+            ctx, row = self.robot_row_context(q, radius, mask, feat, goal, social_distance)
+            energy, grad_h = self.closed_form_grad(q, p, ctx)
+            force = self.robot_force(grad_h, ctx, row) + self.r0 * p[:, 0]
+            return {"action": clip_norm(p[:, 0] + self.time_step * force, v_max), "force": force, "energy": energy}
         ctx = self.context(q, radius, mask, feat, goal, social_distance)
         energy, grad_h = self.energy_and_grad(q, p, ctx)
         force = self.flow(grad_h, ctx)[:, 0, 2:] + self.r0 * p[:, 0]

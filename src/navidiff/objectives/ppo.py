@@ -29,9 +29,11 @@ from torchrl.objectives.value import GAE
 
 from navidiff import keys
 
-__all__ = ["ADV_EPS", "CRITIC_LOSS_TYPES", "check_algo", "frames_per_batch", "make_ppo_loss", "normalize_advantage"]
+__all__ = ["ADV_EPS", "CRITIC_LOSS_TYPES", "VALUE_PASSES", "OnePassGAE", "check_algo", "frames_per_batch",
+           "make_ppo_loss", "normalize_advantage", "write_values"]
 
 CRITIC_LOSS_TYPES = ("l2", "l1", "smooth_l1")
+VALUE_PASSES = ("one", "two")  # algo.value_pass: V(s') from the next step's V(s) (one critic pass), or torchrl's two
 ADV_EPS = 1e-5  # NaviSTAR's epsilon of the advantage normalisation
 
 
@@ -65,6 +67,8 @@ def check_algo(algo_cfg: DictConfig | Mapping[str, Any]) -> None:
     for field in ("lr", "adam_eps", "max_grad_norm"):
         if not float(a[field]) > 0.0:
             _fail(field, a[field], "must be > 0")
+    if a.get("value_pass", "one") not in VALUE_PASSES:
+        _fail("value_pass", a.get("value_pass"), f"allowed: {', '.join(VALUE_PASSES)}")
 
 
 def frames_per_batch(algo_cfg: DictConfig | Mapping[str, Any]) -> int:
@@ -118,12 +122,57 @@ def make_ppo_loss(
         done=keys.DONE,
         terminated=keys.TERMINATED,
     )
-    # deactivate_vmap: two plain critic calls (root, next) instead of vmap, which has no batching
-    # rule for CPU scaled-dot-product attention and falls back to a slow per-sample loop
-    gae = GAE(gamma=float(algo_cfg["gamma"]), lmbda=float(algo_cfg["lmbda"]), value_network=critic,
-              deactivate_vmap=True)
+    if algo_cfg.get("value_pass", "one") == "one":
+        gae = OnePassGAE(critic, gamma=float(algo_cfg["gamma"]), lmbda=float(algo_cfg["lmbda"]))
+    else:
+        # deactivate_vmap: two plain critic calls (root, next) instead of vmap, which has no batching
+        # rule for CPU scaled-dot-product attention and falls back to a slow per-sample loop
+        gae = GAE(gamma=float(algo_cfg["gamma"]), lmbda=float(algo_cfg["lmbda"]), value_network=critic,
+                  deactivate_vmap=True)
     gae.set_keys(value=value_key, reward=keys.REWARD, done=keys.DONE, terminated=keys.TERMINATED)
     return loss, gae
+
+
+@torch.no_grad()
+def write_values(batch: TensorDictBase, critic: TensorDictModule, value_key: str = keys.STATE_VALUE) -> int:
+    """``V(s)`` and ``("next", V(s'))`` of a collected (envs, steps) batch with one critic pass over the steps.
+
+    Where the episode goes on (not done) and a later step exists, ``s'`` of step t *is* ``s`` of step
+    t + 1 (the collector moves "next" to the root), so its value is copied; the critic runs on the
+    "next" observations only at done steps and at the last step of each env. The values equal the
+    two-pass ones (torchrl's GAE) to float rounding. Returns the number of extra next-state rows.
+    """
+    if batch.batch_dims != 2:
+        raise ValueError(f"write_values: needs an (envs, steps) batch, got batch_size {tuple(batch.batch_size)}")
+    obs = [k for k in critic.in_keys]
+    e, t = batch.shape
+    value = critic(batch.select(*obs).reshape(-1)).get(value_key).reshape(e, t, -1)
+    nxt = batch.get(keys.NEXT)
+    need = nxt.get(keys.DONE).reshape(e, t).clone()
+    need[:, -1] = True
+    next_value = torch.empty_like(value)
+    next_value[:, :-1] = value[:, 1:]
+    next_value[need] = critic(nxt.select(*obs)[need]).get(value_key)
+    batch.set(value_key, value)
+    batch.set((keys.NEXT, value_key), next_value)
+    return int(need.sum())
+
+
+class OnePassGAE(GAE):
+    """torchrl's `GAE` on values from `write_values` (one critic pass instead of two; ``algo.value_pass: one``).
+
+    Built without a value network, so GAE reads ``state_value`` and ``("next", state_value)`` from the
+    batch; ``critic`` (``.critic``) writes them first.
+    """
+
+    def __init__(self, critic: TensorDictModule, *, gamma: float, lmbda: float) -> None:
+        super().__init__(gamma=gamma, lmbda=lmbda, value_network=None)
+        self.__dict__["critic"] = critic  # not a submodule: its parameters belong to the loss
+
+    def forward(self, tensordict: TensorDictBase, **kwargs: Any) -> TensorDictBase:  # type: ignore[override]
+        with torch.no_grad():
+            write_values(tensordict, self.critic, self.tensor_keys.value)
+        return super().forward(tensordict, **kwargs)
 
 
 @torch.no_grad()

@@ -3,7 +3,8 @@ from __future__ import annotations
 
 from navidiff.train.checkpoint import atomic_save, load_checkpoint
 from navidiff.train.logging import CSVWriter, RunLogger, make_logger
-from navidiff.train.on_policy import VALIDATION_SEED_BASE, run_ppo, validate, validation_seed
+from navidiff.train.loop import VALIDATION_SEED_BASE, validate, validation_seed
+from navidiff.train.on_policy import run_ppo
 
 __all__ = [
     "CSVWriter",

@@ -41,8 +41,8 @@ from navidiff.models.factory import encoder_in_keys, make_encoder, observation_s
 from navidiff.models.heads import make_mlp
 from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, warm_start
 from navidiff.train.logging import make_logger
-from navidiff.train.on_policy import (
-    _check_seed, checkpoint_or_stop, episode_stats, finish, load_resumable, log_iteration, make_models,
+from navidiff.train.loop import (
+    check_seed, checkpoint_or_stop, episode_stats, finish, load_resumable, log_iteration, make_models,
     make_policy_saver, make_train_env, run_summary, validate_and_keep_best,
 )
 
@@ -161,7 +161,7 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
     apply_threads(cfg)
     algo, tr = cfg.algo, cfg.train
     check_sac(algo)
-    seed = _check_seed(cfg)
+    seed = check_seed(cfg)
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(seed)
