@@ -41,7 +41,8 @@ train:  # the training loop (navidiff.train.on_policy.run_ppo, docs/training.md)
   checkpoint_every: 10  # iterations between atomic checkpoints (also written at the end); 0 = only at the end
   eval_every: 10  # iterations between validations on the validation seed stream; 0 disables
   eval_episodes: 50  # validation episodes (one batched env, fixed seeds, env.num_humans humans)
-  final_eval: true  # evaluate policy.pt on the test protocol (eval.episodes x eval.humans) when training ends
+  final_eval: true  # evaluate the trained policy on the test protocol (eval.episodes x eval.humans) when training ends
+  test_policy: last  # the policy that final evaluation tests: last (policy.pt) | best (policy_best.pt, the best validation success; policy.pt if the run never validated)
   progress: true  # tqdm bar with frames/s, training success rate, return and best validation success
 
 hydra:  # Hydra's own settings

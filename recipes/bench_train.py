@@ -63,20 +63,23 @@ def worker(args: argparse.Namespace) -> dict:
     aux = make_eps_aux_loss(actor)
     fpb = frames_per_batch(cfg.algo)
     n = args.warmup + args.iterations
-    collector = make_collector(env, actor, cfg.algo, n * fpb)
+    collector = make_collector(env, actor, cfg.algo, (n + int(args.profile)) * fpb)
     gen = torch.Generator().manual_seed(0)
     t_col = t_upd = 0.0
+    batches = iter(collector)
     t = time.perf_counter()
-    for i, batch in enumerate(collector):
+    for i in range(n):
+        batch = next(batches)
         t1 = time.perf_counter()
         update(batch, loss, gae, optim, cfg.algo, gen, aux)
         t2 = time.perf_counter()
         if i >= args.warmup:
             t_col, t_upd = t_col + t1 - t, t_upd + t2 - t1
         t = time.perf_counter()
+    prof = profile_iteration(batches, loss, gae, optim, cfg.algo, gen, aux, actor, critic) if args.profile else None
     collector.shutdown()
     frames = args.iterations * fpb
-    return {
+    return {**({"profile_seconds": prof} if prof else {}),
         "experiment": args.experiment, "num_envs": int(cfg.algo.num_envs), "rollout_steps": int(cfg.algo.rollout_steps),
         "frames_per_batch": fpb, "iterations": args.iterations, "threads": int(cfg.threads),
         "humans": int(cfg.env.num_humans), "human_policy": str(cfg.env.human_policy),
@@ -88,6 +91,58 @@ def worker(args: argparse.Namespace) -> dict:
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "overrides": list(args.override),
     }
+
+
+def profile_iteration(batches, loss, gae, optim, algo, gen, aux, actor, critic) -> dict:
+    """Seconds of one more iteration by phase: collection, GAE, and over the ``epochs x minibatches`` steps
+    the loss forward, backward and optimizer step (the update's own loop, timed); then, on one minibatch,
+    the actor's log-prob term and the critic's value term each forward and backward, scaled to the steps."""
+    import torch
+
+    from navidiff import keys
+    from navidiff.objectives.ppo import normalize_advantage
+
+    out: dict[str, float] = {}
+    t = time.perf_counter()
+    batch = next(batches)
+    out["collect"] = time.perf_counter() - t
+    t = time.perf_counter()
+    with torch.no_grad():
+        gae(batch)
+    out["gae"] = time.perf_counter() - t
+    flat = batch.reshape(-1)
+    normalize_advantage(flat, gae.tensor_keys.advantage)
+    n, m = flat.numel(), int(algo.minibatches)
+    size, steps = n // m, int(algo.epochs) * m
+    params = [p for g in optim.param_groups for p in g["params"]]
+    fwd = bwd = opt = 0.0
+    for _ in range(int(algo.epochs)):
+        perm = torch.randperm(n, generator=gen)
+        for i in range(m):
+            mb = flat[perm[i * size:(i + 1) * size]]
+            t0 = time.perf_counter()
+            res = loss(mb)
+            total = sum(v for k, v in res.items() if k.startswith("loss_")) + (aux(mb) if aux is not None else 0.0)
+            t1 = time.perf_counter()
+            optim.zero_grad(set_to_none=True)
+            total.backward()
+            t2 = time.perf_counter()
+            torch.nn.utils.clip_grad_norm_(params, float(algo.max_grad_norm))
+            optim.step()
+            fwd, bwd, opt = fwd + t1 - t0, bwd + t2 - t1, opt + time.perf_counter() - t2
+    out.update({"loss_forward": fwd, "backward": bwd, "optimizer": opt})
+    mb = flat[:size]
+    for name, run in (("actor", lambda td: actor.get_dist(td).log_prob(td.get(keys.ACTION)).sum()),
+                      ("critic", lambda td: critic(td).get(critic.out_keys[0]).sum())):
+        td = mb.select(*[k for k in (*actor.in_keys, *critic.in_keys, keys.ACTION) if k in mb.keys(True)]).clone()
+        t0 = time.perf_counter()
+        value = run(td)
+        t1 = time.perf_counter()
+        value.backward()
+        t2 = time.perf_counter()
+        out[f"{name}_forward"], out[f"{name}_backward"] = (t1 - t0) * steps, (t2 - t1) * steps
+    optim.zero_grad(set_to_none=True)
+    return {k: round(v, 3) for k, v in out.items()}
 
 
 STAGE_OVERRIDES = {"pretrain": ["algo=ppo", "pretrain=null"]}  # a pipeline's PPO stage as a plain PPO run
@@ -112,6 +167,8 @@ def run_worker(root: Path, experiment: str, b: int, t: int, args: argparse.Names
         cmd += ["--rollout-steps", str(rollout_steps)]
     if overrides:
         cmd += ["--override", *overrides]
+    if args.profile and root == REPO:
+        cmd.append("--profile")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(root / "src"), os.environ.get("PYTHONPATH", "")])}
     out = subprocess.run(cmd, cwd=root, capture_output=True, text=True, env=env)
     if out.returncode != 0:
@@ -155,6 +212,8 @@ def main() -> None:
                    help="with --baseline: the baseline's num_envs (default: the same as the current run's)")
     p.add_argument("--baseline-rollout-steps", type=int, default=None,
                    help="with --baseline: the baseline's rollout_steps (default: --rollout-steps)")
+    p.add_argument("--profile", action="store_true",
+                   help="also time one more iteration by phase (profile_seconds; current tree only)")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.worker:

@@ -58,7 +58,7 @@ def test_bench_train_baseline_compares_two_revisions_in_one_run():
     rev = head.stdout.strip()
     out = _run("recipes/bench_train.py", "--experiment", "demo", "--num-envs", "4", "--rollout-steps", "5",
                "--iterations", "1", "--warmup", "0", "--repeats", "2", "--baseline", rev, "--baseline-num-envs", "3",
-               "--override", "env=tiny", "env.num_humans=3")
+               "--profile", "--override", "env=tiny", "env.num_humans=3")
     lines = [json.loads(line) for line in out.stdout.strip().splitlines()]
     runs, (cmp,) = [r for r in lines if "compare" not in r], [r for r in lines if "compare" in r]
     assert [r["revision"] for r in runs] == ["current", rev, "current", rev]
@@ -70,3 +70,8 @@ def test_bench_train_baseline_compares_two_revisions_in_one_run():
     assert cmp["layout_current"] == "4x5" and cmp["layout_baseline"] == "3x5"
     assert 0 < cmp["collect_share_current"] < 1 and 0 < cmp["collect_share_baseline"] < 1
     assert all(abs(r["collect_share"] + r["update_share"] - 1) < 2e-3 for r in runs if r["revision"] == "current")
+    phases = {"collect", "gae", "loss_forward", "backward", "optimizer", "actor_forward", "actor_backward",
+              "critic_forward", "critic_backward"}
+    assert all(set(r["profile_seconds"]) == phases and min(r["profile_seconds"].values()) >= 0
+               for r in runs if r["revision"] == "current")  # --profile: the current tree only
+    assert not any("profile_seconds" in r for r in runs if r["revision"] == rev)

@@ -105,9 +105,12 @@ def evaluate_setting(
 
 def evaluate(
     policy: TensorDictModule, cfg: DictConfig, out_dir: str | Path, policy_name: str,
-    humans: Sequence[int] | None = None, progress: bool = True,
+    humans: Sequence[int] | None = None, progress: bool = True, tested: str | None = None,
 ) -> dict[str, Any]:
-    """Evaluate ``policy`` on every setting and write metrics.json, table.md and episodes.csv."""
+    """Evaluate ``policy`` on every setting and write metrics.json, table.md and episodes.csv.
+
+    ``tested`` (a training run's ``policy.pt`` or ``policy_best.pt``) is recorded in metrics.json.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if humans is None:
@@ -133,6 +136,7 @@ def evaluate(
         "humans": humans,
         "settings": settings,
         "test_seed_base": TEST_SEED_BASE,
+        **({"tested": tested} if tested else {}),
         "git": git_revision(),
         "torch": torch.__version__,
         "seconds": round(time.perf_counter() - t0, 3),

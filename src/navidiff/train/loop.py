@@ -24,13 +24,13 @@ from torchrl.envs import EnvBase, RewardSum
 from navidiff import keys
 from navidiff.envs.action_frame import RobotCentricAction, action_frame_of
 from navidiff.envs.factory import make_env
-from navidiff.eval.evaluate import TEST_SEED_BASE, evaluate, evaluate_setting
+from navidiff.eval.evaluate import TEST_SEED_BASE, evaluate, evaluate_setting, load_policy
 from navidiff.train.checkpoint import atomic_save, load_checkpoint
 
 __all__ = [
     "EPISODE_RETURN", "RESUME_KEYS", "VALIDATION_SEED_BASE", "check_seed", "checkpoint_or_stop", "episode_stats",
     "finish", "load_resumable", "log_iteration", "make_models", "make_policy_saver", "make_train_env", "run_summary",
-    "validate", "validate_and_keep_best", "validation_seed",
+    "TEST_POLICIES", "tested_policy_file", "validate", "validate_and_keep_best", "validation_seed",
 ]
 
 VALIDATION_SEED_BASE = 1_000_000_000  # validation stream; training seeds stay below, tests above (TEST_SEED_BASE)
@@ -168,16 +168,32 @@ def run_summary(run_dir: Path, state: dict[str, Any], n_iter: int, start_iter: i
     return out
 
 
+TEST_POLICIES = ("last", "best")  # train.test_policy: the policy the final evaluation tests
+
+
+def tested_policy_file(cfg: DictConfig) -> str:
+    """``policy.pt`` (the last policy) or, with ``train.test_policy: best``, ``policy_best.pt`` when the run
+    validated at least once (the best validation success; validation seeds are disjoint from test seeds)."""
+    choice = cfg.train.get("test_policy", "last")
+    if choice not in TEST_POLICIES:
+        raise ValueError(f"train.test_policy={choice!r}: allowed: {', '.join(TEST_POLICIES)}")
+    best = Path(cfg.run_dir) / "policy_best.pt"
+    return "policy_best.pt" if choice == "best" and best.exists() else "policy.pt"
+
+
 def finish(result: dict[str, Any], actor: TensorDictModule, deploy: TensorDictModule, cfg: DictConfig,
            save_policy: Any, was_finished: bool) -> None:
-    """A finished run: policy.pt, then the test evaluation (skipped when a finished run already has metrics.json)."""
+    """A finished run: policy.pt, then the test evaluation of `tested_policy_file` (skipped when a finished run
+    already has metrics.json); ``result["tested"]`` names the file."""
     if not result["finished"]:
         return
     save_policy("policy.pt")
     if cfg.train.final_eval and not (was_finished and (Path(cfg.run_dir) / "metrics.json").exists()):
         actor.eval()
-        result["eval"] = evaluate(deploy, cfg, Path(cfg.run_dir), policy_name=str(cfg.experiment_name),
-                                  progress=bool(cfg.train.progress))
+        result["tested"] = name = tested_policy_file(cfg)
+        policy = deploy if name == "policy.pt" else load_policy(Path(cfg.run_dir) / name)
+        result["eval"] = evaluate(policy, cfg, Path(cfg.run_dir), policy_name=str(cfg.experiment_name),
+                                  progress=bool(cfg.train.progress), tested=name)
 
 
 def check_seed(cfg: DictConfig) -> int:
