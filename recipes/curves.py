@@ -6,7 +6,8 @@
 Each argument is a training run folder (its train.csv; a pipeline's pretrain/ stage first). Seeds of
 one method (config.yaml's experiment_name) are drawn as one band: the mean over seeds with the
 min-max over seeds. Without --out the figure goes to the runs' common folder (beside the table.md of
-recipes/table.py), as curves.png, with the band values in curves.csv beside it. One JSON line per
+recipes/table.py), as curves.png, with the band values in curves.csv beside it. --group-by folder
+groups runs by the folder above each run folder instead (one experiment under several overrides). One JSON line per
 method says its seeds, last frames, final and best mean validation success and where the mean
 curve flattened (`navidiff.eval.curves.plateau_frames`: from there no later validation is better
 by more than --tol).
@@ -20,7 +21,7 @@ import math
 import os
 from pathlib import Path
 
-from navidiff.eval.curves import CURVE_COLUMNS, band, group_runs, load_curve, plateau_frames, plot_curves
+from navidiff.eval.curves import CURVE_COLUMNS, GROUP_BY, band, group_runs, load_curve, plateau_frames, plot_curves
 
 
 def default_out(runs: list[str]) -> Path:
@@ -39,10 +40,12 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("runs", nargs="+", help="training run folders (train.csv)")
     p.add_argument("--out", type=Path, default=None, help="figure path (default: <common folder>/curves.png)")
     p.add_argument("--tol", type=float, default=0.02, help="flattening tolerance of the mean validation success")
+    p.add_argument("--group-by", choices=GROUP_BY, default="experiment",
+                   help="seeds of one method: same config.yaml experiment_name, or same parent folder")
     a = p.parse_args(argv)
     if not a.tol >= 0:
         raise SystemExit(f"--tol={a.tol}: must be >= 0")
-    groups = group_runs(load_curve(r) for r in a.runs)
+    groups = group_runs(load_curve(r, group_by=a.group_by) for r in a.runs)
     out = a.out or default_out(a.runs)
     print(f"curves: {plot_curves(groups, out)}")
     rows = []

@@ -64,6 +64,11 @@ def test_pipeline_stage_follows_its_pretraining(tmp_path) -> None:
     np.testing.assert_array_equal(curve["val_success_rate"], [0.5, 0.7, 0.8, 0.9])
     with pytest.raises(FileNotFoundError, match="no train.csv"):
         load_curve(tmp_path / "empty")
+    assert load_curve(run, group_by="folder")["method"] == "navidiff"  # the folder above seed0
+    other = _log(tmp_path / "navidiff_lr3e-4" / "seed0", [_row(1, 100, 0.1)], name="navidiff")
+    assert load_curve(other)["method"] == "navidiff" and load_curve(other, group_by="folder")["method"] == "navidiff_lr3e-4"
+    with pytest.raises(ValueError, match="group_by='seed'"):
+        load_curve(run, group_by="seed")
 
 
 def test_plateau_is_where_no_later_point_is_better_by_more_than_tol() -> None:

@@ -23,7 +23,7 @@ from navidiff.objectives.ppo import frames_per_batch
 from navidiff.deploy import ObservationHistory, make_deploy_policy
 from navidiff.train.checkpoint import atomic_save, load_checkpoint, warm_start
 from navidiff.train.logging import CSVWriter, make_logger
-from navidiff.train.loop import VALIDATION_SEED_BASE, make_models, make_train_env, tested_policy_file, validation_seed
+from navidiff.train.loop import VALIDATION_SEED_BASE, make_models, make_train_env, final_policy_file, validation_seed
 from navidiff.train.on_policy import make_collector, make_loss, make_optimizer, update
 
 from conftest import REPO_ROOT
@@ -232,14 +232,14 @@ def test_train_recipe_smoke_kill_and_resume(tmp_path) -> None:
 
 def test_test_policy_is_the_last_or_the_best_validated(tmp_path) -> None:
     cfg = _compose([*SMALL, f"run_dir={tmp_path}", "train.test_policy=best"])
-    assert tested_policy_file(cfg) == "policy.pt"  # never validated: there is no policy_best.pt
+    assert final_policy_file(cfg) == "policy.pt"  # never validated: there is no policy_best.pt
     (tmp_path / "policy_best.pt").write_bytes(b"saved by validate_and_keep_best")
-    assert tested_policy_file(cfg) == "policy_best.pt"
+    assert final_policy_file(cfg) == "policy_best.pt"
     cfg.train.test_policy = "last"
-    assert tested_policy_file(cfg) == "policy.pt"
+    assert final_policy_file(cfg) == "policy.pt"
     cfg.train.test_policy = "newest"
     with pytest.raises(ValueError, match="train.test_policy='newest': allowed: last, best"):
-        tested_policy_file(cfg)
+        final_policy_file(cfg)
 
 
 def test_warm_start_copies_weights_and_rejects_another_model(tmp_path) -> None:

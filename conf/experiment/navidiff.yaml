@@ -17,6 +17,7 @@ pretrain:  # PPO pre-training budget (as experiment=navistar)
   rollout_steps: 25  # steps per env per iteration: 1600 frames
   total_frames: 200000  # frames of pre-training (as experiment=navistar)
   lr: 1.0e-3  # as experiment=navistar
+  anneal_lr: true  # as experiment=navistar: linear decay to 0 over the stage's frames
 algo:  # the RLHF + SAC stage (conf/algo/rlhf.yaml; the PPO values above apply to `pretrain` only)
   num_envs: 32  # envs stepped together by the SAC collector
   total_frames: 32000  # frames of RLHF + SAC fine-tuning (3 feedback rounds x 100 labels at the rlhf.yaml schedule)

@@ -24,7 +24,8 @@ algo:  # batch and budget (the PPO loss values stay NaviSTAR's: clip 0.2, 5 epoc
   num_envs: 64  # NaviSTAR: 50 processes; 64 x 25 = 1600 frames per iteration (NaviSTAR: 2500); 64 envs step at ~1.5-2x the frames/s of 32 (docs/training.md § Speed)
   rollout_steps: 25  # NaviSTAR num_steps 50; the same 1600 frames and 800-frame minibatches as 32 x 50, GAE bootstrapped after 25 steps
   total_frames: 200000  # 125 iterations, ~10 min on one thread (NaviSTAR: 20e6 steps); where the curves flatten: docs/training.md § Learning curves
-  lr: 1.0e-3  # NaviSTAR's 4e-5 needs millions of frames; 1e-3 (constant) learns in ~100 iterations here
+  lr: 1.0e-3  # NaviSTAR's 4e-5 needs millions of frames; 1e-3 learns in ~100 iterations here
+  anneal_lr: true  # linear decay to 0 over total_frames: kept constant, 1e-3 peaks at 80-160k frames and then degrades (docs/training.md § Learning curves)
 train:  # loop cadence
   checkpoint_every: 10  # iterations between checkpoints
   eval_every: 10  # iterations between validations (16k frames: the learning curve's resolution)

@@ -7,4 +7,4 @@ barrier_length: 0.3  # m, length scale l of the softplus social barrier
 force_scale: 10.0  # range of the softplus-scaled goal gain k_g and barrier weights w (action authority)
 r0: 0.0  # drag of the open-loop double integrator (CrowdNav holonomic robots: none)
 debug: false  # true also writes ph_R, ph_J, ph_grad_H (4M x 4M per step: tests and logging only)
-fast: true  # robot-row pair terms + closed-form dH/dx (same numbers as autograd to float rounding, ~5x cheaper); false: the autograd reference
+fast: true  # robot-row pair terms + closed-form dH/dx (same numbers as autograd to float rounding, ~9x cheaper at B = 800); false: the autograd reference

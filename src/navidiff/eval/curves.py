@@ -23,9 +23,10 @@ import yaml
 
 from navidiff.eval.report import train_log
 
-__all__ = ["CURVE_COLUMNS", "band", "group_runs", "load_curve", "plateau_frames", "plot_curves"]
+__all__ = ["CURVE_COLUMNS", "GROUP_BY", "band", "group_runs", "load_curve", "plateau_frames", "plot_curves"]
 
 CURVE_COLUMNS = ("val_success_rate", "val_collision_rate", "val_social_score", "success_rate")
+GROUP_BY = ("experiment", "folder")  # what makes runs seeds of one method
 
 
 def _number(text: str | None) -> float:
@@ -55,11 +56,16 @@ def _method(run_dir: Path) -> str:
     return run_dir.parent.name or run_dir.name
 
 
-def load_curve(run_dir: str | Path, columns: Sequence[str] = CURVE_COLUMNS) -> dict[str, Any]:
+def load_curve(run_dir: str | Path, columns: Sequence[str] = CURVE_COLUMNS, group_by: str = "experiment") -> dict[str, Any]:
     """One run folder -> ``{"run", "method", "frames", "wall_seconds", "stage_frames", <column>: array}``.
 
-    Raises naming the folder when neither it nor its ``pretrain/`` holds a non-empty ``train.csv``.
+    ``method`` is config.yaml's ``experiment_name`` (``group_by="experiment"``) or the name of the folder
+    above the run folder (``"folder"``: ``outputs/x/navistar_lr3e-4/seed0`` -> ``navistar_lr3e-4``), for runs
+    of one experiment under different overrides. Raises naming the folder when neither it nor its
+    ``pretrain/`` holds a non-empty ``train.csv``.
     """
+    if group_by not in GROUP_BY:
+        raise ValueError(f"group_by={group_by!r}: allowed: {', '.join(GROUP_BY)}")
     run_dir = Path(run_dir)
     stages = [s for s in (_read_stage(run_dir / "pretrain", columns), _read_stage(run_dir, columns)) if s is not None]
     if not stages:
@@ -70,7 +76,8 @@ def load_curve(run_dir: str | Path, columns: Sequence[str] = CURVE_COLUMNS) -> d
         offset, seconds = parts[-1]["frames"][-1], parts[-1]["wall_seconds"][-1]
         bounds.append(float(offset))
     curve = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    return {"run": str(run_dir), "method": _method(run_dir), "stage_frames": bounds[:-1], **curve}
+    method = _method(run_dir) if group_by == "experiment" else (run_dir.absolute().parent.name or run_dir.name)
+    return {"run": str(run_dir), "method": method, "stage_frames": bounds[:-1], **curve}
 
 
 def group_runs(curves: Iterable[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:

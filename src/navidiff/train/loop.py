@@ -30,7 +30,7 @@ from navidiff.train.checkpoint import atomic_save, load_checkpoint
 __all__ = [
     "EPISODE_RETURN", "RESUME_KEYS", "VALIDATION_SEED_BASE", "check_seed", "checkpoint_or_stop", "episode_stats",
     "finish", "load_resumable", "log_iteration", "make_models", "make_policy_saver", "make_train_env", "run_summary",
-    "TEST_POLICIES", "tested_policy_file", "validate", "validate_and_keep_best", "validation_seed",
+    "TEST_POLICIES", "final_policy_file", "validate", "validate_and_keep_best", "validation_seed",
 ]
 
 VALIDATION_SEED_BASE = 1_000_000_000  # validation stream; training seeds stay below, tests above (TEST_SEED_BASE)
@@ -171,7 +171,7 @@ def run_summary(run_dir: Path, state: dict[str, Any], n_iter: int, start_iter: i
 TEST_POLICIES = ("last", "best")  # train.test_policy: the policy the final evaluation tests
 
 
-def tested_policy_file(cfg: DictConfig) -> str:
+def final_policy_file(cfg: DictConfig) -> str:
     """``policy.pt`` (the last policy) or, with ``train.test_policy: best``, ``policy_best.pt`` when the run
     validated at least once (the best validation success; validation seeds are disjoint from test seeds)."""
     choice = cfg.train.get("test_policy", "last")
@@ -183,14 +183,14 @@ def tested_policy_file(cfg: DictConfig) -> str:
 
 def finish(result: dict[str, Any], actor: TensorDictModule, deploy: TensorDictModule, cfg: DictConfig,
            save_policy: Any, was_finished: bool) -> None:
-    """A finished run: policy.pt, then the test evaluation of `tested_policy_file` (skipped when a finished run
+    """A finished run: policy.pt, then the test evaluation of `final_policy_file` (skipped when a finished run
     already has metrics.json); ``result["tested"]`` names the file."""
     if not result["finished"]:
         return
     save_policy("policy.pt")
     if cfg.train.final_eval and not (was_finished and (Path(cfg.run_dir) / "metrics.json").exists()):
         actor.eval()
-        result["tested"] = name = tested_policy_file(cfg)
+        result["tested"] = name = final_policy_file(cfg)
         policy = deploy if name == "policy.pt" else load_policy(Path(cfg.run_dir) / name)
         result["eval"] = evaluate(policy, cfg, Path(cfg.run_dir), policy_name=str(cfg.experiment_name),
                                   progress=bool(cfg.train.progress), tested=name)

@@ -1,0 +1,7 @@
+- experiment=navistar
+- seed=1
+- algo.total_frames=1000000
+- experiment_name=navistar_1m
+- output_dir=runs/issue13
+- train.progress=false
+- threads=1
