@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
 import time
 
@@ -45,7 +46,7 @@ def bench(experiment: str, batch: int, humans: int, threads: int, repeats: int) 
     times.sort()
     med = statistics.median(times) * 1e3
     return {"experiment": experiment, "batch": batch, "humans": humans, "threads": threads, "repeats": repeats,
-            "ms_per_batch_median": round(med, 2), "ms_per_batch_p90": round(times[int(0.9 * (len(times) - 1))] * 1e3, 2),
+            "ms_per_batch_median": round(med, 2), "ms_per_batch_p90": round(times[math.ceil(0.9 * len(times)) - 1] * 1e3, 2),  # nearest rank
             "us_per_env": round(med * 1e3 / batch, 2), "torch": torch.__version__, "cpu": cpu_model()}
 
 

@@ -75,3 +75,27 @@ def test_bench_train_baseline_compares_two_revisions_in_one_run():
     assert all(set(r["profile_seconds"]) == phases and min(r["profile_seconds"].values()) >= 0
                for r in runs if r["revision"] == "current")  # --profile: the current tree only
     assert not any("profile_seconds" in r for r in runs if r["revision"] == rev)
+
+
+def test_bench_inference_prints_one_line_per_experiment_and_batch():
+    out = _run("recipes/bench_inference.py", "--experiments", "navistar", "navistar_ph", "--batch", "2", "4",
+               "--humans", "3", "--repeats", "2")
+    lines = [json.loads(line) for line in out.stdout.strip().splitlines()]
+    assert [(r["experiment"], r["batch"]) for r in lines] == [("navistar", 2), ("navistar", 4), ("navistar_ph", 2),
+                                                               ("navistar_ph", 4)]
+    for r in lines:
+        assert r["humans"] == 3 and r["repeats"] == 2 and r["threads"] == 1 and r["cpu"] == cpu_model()
+        assert 0 < r["ms_per_batch_median"] <= r["ms_per_batch_p90"]  # nearest-rank p90 of 2 runs is their max
+        # us_per_env comes from the unrounded median: within the 0.005 ms rounding of the printed one
+        assert abs(r["us_per_env"] - r["ms_per_batch_median"] * 1e3 / r["batch"]) <= 5.0 / r["batch"] + 0.005
+
+
+def test_bench_planner_times_eager_and_exported_for_each_crowd_size():
+    out = _run("recipes/bench_planner.py", "--people", "2", "6", "--calls", "4", "--warmup", "1", "--episode", "3",
+               "--override", "env=tiny", "env.num_humans=3", "model/ph=port_hamiltonian")
+    header, *rows = [json.loads(line) for line in out.stdout.strip().splitlines()]
+    assert header["threads"] == 1 and header["cpu"] == cpu_model() and len(header["load_average"]) == 3
+    assert [(r["people"], r["mode"]) for r in rows] == [(2, "eager"), (2, "exported"), (6, "eager"), (6, "exported")]
+    for r in rows:  # a PH policy exports on its fast path (closed-form dH/dx)
+        assert r["calls"] == 4 and r["slots"] == 4 and r["history"] == 6
+        assert 0 < r["p50_ms"] <= r["p99_ms"] <= r["max_ms"] and r["mean_ms"] <= r["max_ms"]
