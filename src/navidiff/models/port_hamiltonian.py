@@ -184,12 +184,8 @@ class PortHamiltonianLayer(nn.Module):
         Pair features F_ij = pair_net([h_i, h_j, q_j - q_i, |q_j - q_i|]) use these positions as
         conditioning; `hamiltonian` never differentiates through them.
         """
-        mask = mask.bool().clone()
-        mask[:, 0] = True
+        mask, q, h, rho, is_robot = self._valid_inputs(q, radius, mask, feat)
         m = mask.shape[1]
-        q = torch.where(mask.unsqueeze(-1), q, torch.zeros_like(q))
-        h = torch.where(mask.unsqueeze(-1), feat, torch.zeros_like(feat))
-        rho = torch.where(mask, radius, torch.zeros_like(radius))
         eye = torch.eye(m, dtype=torch.bool, device=q.device)
         pair_mask = (mask.unsqueeze(-1) & mask.unsqueeze(-2) & ~eye).to(q.dtype)  # (B, M, M)
         dq = q.unsqueeze(-3) - q.unsqueeze(-2)  # [b, i, j] = q_j - q_i
@@ -201,14 +197,27 @@ class PortHamiltonianLayer(nn.Module):
         g = self.f_J(feats).squeeze(-1)
         a = (g - g.transpose(1, 2)) * pair_mask
         w = self.force_scale * F.softplus(self.f_w(feats[:, 0]).squeeze(-1)) * pair_mask[:, 0]
-        raw = self.agent_head(h)  # (B, M, 3)
-        maskf = mask.to(q.dtype)
-        d = F.softplus(raw[..., 0]) * maskf
+        d, mu, k_g = self._agent_terms(h, mask, is_robot)
+        return PHContext(mask, s, d, a, self.lambda_p, mu, k_g, w, rho, social_distance, goal, h[:, 0])
+
+    @staticmethod
+    def _valid_inputs(q: Tensor, radius: Tensor, mask: Tensor, feat: Tensor) -> tuple[Tensor, ...]:
+        """mask with the robot row set, q, features and radii with padded rows zeroed, the robot-row indicator."""
+        mask = mask.bool().clone()
+        mask[:, 0] = True
+        keep = mask.unsqueeze(-1)
         is_robot = torch.zeros_like(mask)
         is_robot[:, 0] = True
+        return (mask, torch.where(keep, q, torch.zeros_like(q)), torch.where(keep, feat, torch.zeros_like(feat)),
+                torch.where(mask, radius, torch.zeros_like(radius)), is_robot)
+
+    def _agent_terms(self, h: Tensor, mask: Tensor, is_robot: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Per-agent heads: self damping d (B, M), kinetic weights mu (B, M; mu_0 = 1), goal stiffness k_g (B,)."""
+        raw = self.agent_head(h)  # (B, M, 3)
+        maskf = mask.to(h.dtype)
+        d = F.softplus(raw[..., 0]) * maskf
         mu = torch.where(is_robot, torch.ones_like(maskf), F.softplus(raw[..., 1])) * maskf
-        k_g = self.force_scale * F.softplus(raw[:, 0, 2])
-        return PHContext(mask, s, d, a, self.lambda_p, mu, k_g, w, rho, social_distance, goal, h[:, 0])
+        return d, mu, self.force_scale * F.softplus(raw[:, 0, 2])
 
     def hamiltonian(self, q: Tensor, p: Tensor, ctx: PHContext) -> Tensor:
         """q, p (B, M, 2) -> H (B,), with the context fixed; padded agents' q, p are ignored."""
@@ -274,13 +283,7 @@ class PortHamiltonianLayer(nn.Module):
         The returned PHContext has ``s`` and ``A`` set to None (the full matrices are never built); the
         robot's rows are in `RobotRow`. Every value equals the corresponding entry of `context`.
         """
-        mask = mask.bool().clone()
-        mask[:, 0] = True
-        q = torch.where(mask.unsqueeze(-1), q, torch.zeros_like(q))
-        h = torch.where(mask.unsqueeze(-1), feat, torch.zeros_like(feat))
-        rho = torch.where(mask, radius, torch.zeros_like(radius))
-        is_robot = torch.zeros_like(mask)
-        is_robot[:, 0] = True
+        mask, q, h, rho, is_robot = self._valid_inputs(q, radius, mask, feat)
         pair0 = (mask & ~is_robot).to(q.dtype)  # (B, M): pair (0, j) exists
         dq0 = q - q[:, :1]  # [b, j] = q_j - q_0 (the reference's dq[b, 0, j]); dq[b, j, 0] = -dq0
         h0 = h[:, :1].expand_as(h)
@@ -292,11 +295,7 @@ class PortHamiltonianLayer(nn.Module):
         g = self.f_J(feats).squeeze(-1)
         a = (g[:, 0] - g[:, 1]) * pair0
         w = self.force_scale * F.softplus(self.f_w(f_0j).squeeze(-1)) * pair0
-        raw = self.agent_head(h)
-        maskf = mask.to(q.dtype)
-        d = F.softplus(raw[..., 0]) * maskf
-        mu = torch.where(is_robot, torch.ones_like(maskf), F.softplus(raw[..., 1])) * maskf
-        k_g = self.force_scale * F.softplus(raw[:, 0, 2])
+        d, mu, k_g = self._agent_terms(h, mask, is_robot)
         ctx = PHContext(mask, None, d, None, self.lambda_p, mu, k_g, w, rho, social_distance, goal, h[:, 0])
         return ctx, RobotRow(s, a)
 
