@@ -16,7 +16,8 @@ with ``git archive`` into a temporary folder, its own ``recipes/bench_train.py -
 that tree's ``src`` first on ``PYTHONPATH``), alternating current / REV ``--repeats`` times, and
 prints one ``"compare"`` line per configuration with the ratios current / REV of the medians: a
 speed-up as a ratio measured in one run on one machine, not two absolute figures.
-``--baseline-num-envs`` / ``--baseline-rollout-steps`` give REV another batch layout (e.g. each
+``--current-override`` gives the current tree overrides REV does not know (a new option, measured
+against the code before it). ``--baseline-num-envs`` / ``--baseline-rollout-steps`` give REV another batch layout (e.g. each
 revision's own experiment default) where the code speed-up and a layout change are compared together. ``--stage
 pretrain`` benchmarks a pipeline's PPO stage (``algo=ppo pretrain=null`` on top of the experiment, the
 overrides passed to both revisions). It never asserts a speed (design.md section 7).
@@ -133,7 +134,7 @@ def profile_iteration(batches, loss, gae, optim, algo, gen, aux, actor, critic) 
     out.update({"loss_forward": fwd, "backward": bwd, "optimizer": opt})
     mb = flat[:size]
     for name, run in (("actor", lambda td: actor.get_dist(td).log_prob(td.get(keys.ACTION)).sum()),
-                      ("critic", lambda td: critic(td).get(critic.out_keys[0]).sum())):
+                      ("critic", lambda td: critic(td).get(critic.out_keys[-1]).sum())):
         td = mb.select(*[k for k in (*actor.in_keys, *critic.in_keys, keys.ACTION) if k in mb.keys(True)]).clone()
         t0 = time.perf_counter()
         value = run(td)
@@ -206,6 +207,8 @@ def main() -> None:
     p.add_argument("--iterations", type=int, default=2, help="timed iterations")
     p.add_argument("--warmup", type=int, default=1, help="untimed iterations first")
     p.add_argument("--override", nargs="*", default=[], help="extra Hydra overrides, e.g. env.num_humans=5")
+    p.add_argument("--current-override", nargs="*", default=[],
+                   help="with --baseline: overrides for the current tree only (a new option REV does not know)")
     p.add_argument("--baseline", default=None, metavar="REV", help="also run git revision REV; print the ratios")
     p.add_argument("--repeats", type=int, default=3, help="with --baseline: alternating runs per revision")
     p.add_argument("--baseline-num-envs", type=int, default=None,
@@ -227,7 +230,8 @@ def main() -> None:
             for b in args.num_envs:
                 for t in args.threads:
                     if base_root is None:
-                        print(json.dumps(run_worker(REPO, experiment, b, t, args, overrides, args.rollout_steps)),
+                        own = overrides + args.current_override
+                        print(json.dumps(run_worker(REPO, experiment, b, t, args, own, args.rollout_steps)),
                               flush=True)
                         continue
                     runs: dict[str, list[dict]] = {"current": [], "baseline": []}
@@ -235,8 +239,9 @@ def main() -> None:
                               "baseline": (args.baseline_num_envs or b, args.baseline_rollout_steps or args.rollout_steps)}
                     for _ in range(max(1, args.repeats)):
                         for name, root in (("current", REPO), ("baseline", base_root)):
+                            own = overrides + (args.current_override if name == "current" else [])
                             rec = {"revision": "current" if name == "current" else args.baseline,
-                                   **run_worker(root, experiment, layout[name][0], t, args, overrides, layout[name][1])}
+                                   **run_worker(root, experiment, layout[name][0], t, args, own, layout[name][1])}
                             print(json.dumps(rec), flush=True)
                             if "error" not in rec:
                                 runs[name].append(rec)

@@ -98,3 +98,83 @@ def test_write_values_copies_the_next_steps_value_and_evaluates_episode_ends() -
     torch.testing.assert_close(batch.get((keys.NEXT, keys.STATE_VALUE)), direct, rtol=1e-10, atol=1e-10)
     with pytest.raises(ValueError, match="envs, steps"):
         write_values(batch.reshape(-1), critic)
+
+
+@pytest.mark.parametrize("experiment", sorted(STAGES))
+def test_shared_encoder_loss_equals_the_two_pass_loss_on_one_encoder(experiment: str) -> None:
+    """``model.critic.share_encoder``: the loss runs the encoder once (the value head reads the robot_feat the
+    actor pass wrote); the reference is torchrl's non-functional ClipPPOLoss whose critic is the whole chain
+    (encoder run again). Same GAE values, loss terms, gradients and parameters after one update."""
+    from torchrl.objectives import ClipPPOLoss
+
+    from navidiff.models.factory import value_head
+    from navidiff.objectives.ppo import SharedEncoderPPOLoss
+
+    cfg, env, actor, critic, loss, gae = _build([f"experiment={experiment}", *SMALL, *STAGES[experiment],
+                                                 "model.critic.share_encoder=true"])
+    assert isinstance(loss, SharedEncoderPPOLoss)
+    head = value_head(critic)
+    enc = {id(p) for p in critic[0].parameters()}
+    assert enc and enc <= {id(p) for p in actor.parameters()}  # the critic's encoder is the actor's
+    assert not {id(p) for p in head.parameters()} & {id(p) for p in actor.parameters()}
+    ref = ClipPPOLoss(actor_network=actor, critic_network=critic, functional=False, clip_epsilon=0.2,
+                      entropy_bonus=False, critic_coeff=float(cfg.algo.critic_coeff), loss_critic_type="l2",
+                      normalize_advantage=False, clip_value=float(cfg.algo.clip_value))
+    ref.set_keys(action=keys.ACTION, sample_log_prob=keys.ACTION_LOG_PROB, value=keys.STATE_VALUE)
+    assert {id(p) for p in ref.parameters()} == {id(p) for p in loss.parameters()} | enc
+
+    collector = make_collector(env, actor, cfg.algo, frames_per_batch(cfg.algo))
+    batch = next(iter(collector))
+    collector.shutdown()
+    assert keys.ROBOT_FEAT in batch.keys()  # written by the collecting actor, read by write_values
+    with torch.no_grad():
+        gae(batch)
+        direct = critic(batch.select(*critic.in_keys).clone()).get(keys.STATE_VALUE)
+    torch.testing.assert_close(batch.get(keys.STATE_VALUE), direct, rtol=1e-10, atol=1e-10)
+
+    mb = batch.reshape(-1)[:40]
+    grads = {}
+    for name, lo in (("shared", loss), ("ref", ref)):
+        torch.manual_seed(11)
+        out = lo(mb.clone())
+        total = out["loss_objective"] + out["loss_critic"]
+        params = [p for p in ref.parameters()]
+        grads[name] = (out, torch.autograd.grad(total, params, allow_unused=True))
+    for k in ("loss_objective", "loss_critic", "kl_approx", "clip_fraction", "explained_variance"):
+        torch.testing.assert_close(grads["shared"][0][k], grads["ref"][0][k], rtol=1e-10, atol=1e-12, msg=k)
+    n_enc = 0
+    for (name, p), g_s, g_r in zip(ref.named_parameters(), grads["shared"][1], grads["ref"][1]):
+        assert (g_s is None) == (g_r is None), name
+        if g_r is not None:
+            torch.testing.assert_close(g_s, g_r, rtol=1e-8, atol=1e-12, msg=name)
+            n_enc += id(p) in enc and bool(g_r.abs().sum() > 0)
+    assert n_enc > 0  # the value loss's gradient reaches the shared encoder
+    # one update each from the same weights: the same parameters (the reference optimises the same tensors)
+    start = {k: v.clone() for k, v in actor.state_dict().items()}, {k: v.clone() for k, v in critic.state_dict().items()}
+    after = {}
+    for name, lo in (("shared", loss), ("ref", ref)):
+        actor.load_state_dict(start[0])
+        critic.load_state_dict(start[1])
+        torch.manual_seed(11)
+        update(batch.clone(), lo, gae, make_optimizer(cfg.algo, lo), cfg.algo, torch.Generator().manual_seed(3),
+               make_eps_aux_loss(actor))
+        after[name] = [p.detach().clone() for p in ref.parameters()]
+    for (name, _), p_s, p_r in zip(ref.named_parameters(), after["shared"], after["ref"]):
+        torch.testing.assert_close(p_s, p_r, rtol=1e-8, atol=1e-10, msg=name)
+    assert any(not torch.equal(p, start[1][k]) for k, p in critic.state_dict().items())
+
+
+def test_shared_encoder_loss_fails_when_the_critic_would_read_stale_features() -> None:
+    """The collected robot_feat is dropped before the loss: a value head run without the actor pass fails."""
+    from navidiff.models.factory import value_head
+
+    cfg, env, actor, critic, loss, gae = _build(["experiment=navistar", *SMALL, "model.critic.share_encoder=true"])
+    collector = make_collector(env, actor, cfg.algo, frames_per_batch(cfg.algo))
+    batch = next(iter(collector)).reshape(-1)
+    collector.shutdown()
+    with pytest.raises(KeyError):
+        value_head(critic)(batch.exclude(keys.ROBOT_FEAT))
+    with pytest.raises(ValueError, match="needs the actor"):
+        from navidiff.models.factory import make_critic
+
+        make_critic(cfg.model, env)

@@ -213,3 +213,38 @@ def test_models_follow_the_env_dtype() -> None:
     with set_exploration_type(ExplorationType.RANDOM):
         td = critic(actor(env.reset()))
     assert td[keys.ACTION].dtype == td[keys.ACTION_LOG_PROB].dtype == td[keys.STATE_VALUE].dtype == torch.float64
+
+
+def test_scale_map_bounds_the_scale_and_starts_at_init_scale() -> None:
+    from navidiff.models.heads import ScaleMap
+
+    raw = torch.linspace(-40.0, 40.0, 801, dtype=torch.float64, requires_grad=True)
+    bounded, free = ScaleMap(1.0, 0.01, 1.5), ScaleMap(1.0, 0.01, None)
+    s = bounded(raw)
+    assert float(bounded(torch.zeros(1, dtype=torch.float64))) == pytest.approx(1.0, abs=1e-12)
+    assert float(free(torch.zeros(1, dtype=torch.float64))) == pytest.approx(1.0, abs=1e-12)
+    assert float(s.min()) >= 0.01 and float(s.max()) <= 1.5
+    assert float(s.max()) == pytest.approx(1.5, abs=1e-12) and float(s.min()) == pytest.approx(0.01, abs=1e-12)
+    assert bool((s.diff() >= 0).all())  # monotone in raw
+    assert float(free(raw).max()) == pytest.approx(40.0 + free.bias + 0.01, rel=1e-12)  # softplus: grows without bound
+    # the sigmoid bound has gradient 1/4 (max - min) at b, so raw = 0 is not a flat spot
+    x = torch.zeros(1, dtype=torch.float64, requires_grad=True)
+    (g,) = torch.autograd.grad(bounded(x).sum(), [x])
+    u = (1.0 - 0.01) / 1.49
+    assert float(g) == pytest.approx(1.49 * u * (1 - u), rel=1e-9)
+    for bad in (1.0, 0.5):
+        with pytest.raises(ValueError, match="max_scale"):
+            ScaleMap(1.0, 0.01, bad)
+
+
+def test_gaussian_actor_scale_respects_max_scale_from_config() -> None:
+    cfg = make_env_config(["env=tiny", "model/encoder=mlp", "model.actor.max_scale=1.2"])
+    env = make_env(cfg)
+    actor = make_actor(cfg.model, env)
+    head = next(m for m in actor.modules() if hasattr(m, "scale_map"))
+    assert head.scale_map.max_scale == 1.2
+    with torch.no_grad():
+        last = head.mlp[-1]
+        last.bias[2:] = 100.0  # the raw scale far above the bias: the scale sits at the ceiling
+        td = actor(env.reset())
+    torch.testing.assert_close(td.get(keys.SCALE), torch.full_like(td.get(keys.SCALE), 1.2))

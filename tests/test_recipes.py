@@ -58,10 +58,13 @@ def test_bench_train_baseline_compares_two_revisions_in_one_run():
     rev = head.stdout.strip()
     out = _run("recipes/bench_train.py", "--experiment", "demo", "--num-envs", "4", "--rollout-steps", "5",
                "--iterations", "1", "--warmup", "0", "--repeats", "2", "--baseline", rev, "--baseline-num-envs", "3",
-               "--profile", "--override", "env=tiny", "env.num_humans=3")
+               "--profile", "--override", "env=tiny", "env.num_humans=3",
+               "--current-override", "model.critic.share_encoder=true")
     lines = [json.loads(line) for line in out.stdout.strip().splitlines()]
     runs, (cmp,) = [r for r in lines if "compare" not in r], [r for r in lines if "compare" in r]
     assert [r["revision"] for r in runs] == ["current", rev, "current", rev]
+    shared = ["env=tiny", "env.num_humans=3"]
+    assert [r["overrides"] for r in runs] == [shared + ["model.critic.share_encoder=true"], shared] * 2
     assert [r["num_envs"] for r in runs] == [4, 3, 4, 3] and all(r["rollout_steps"] == 5 for r in runs)
     for field in ("train", "collect", "update"):
         cur = sorted(r[f"{field}_frames_per_s"] for r in runs if r["revision"] == "current")

@@ -23,6 +23,7 @@ from navidiff.objectives.ppo import frames_per_batch
 from navidiff.deploy import ObservationHistory, make_deploy_policy
 from navidiff.train.checkpoint import atomic_save, load_checkpoint, warm_start
 from navidiff.train.logging import CSVWriter, make_logger
+from navidiff.models.factory import actor_encoder
 from navidiff.train.loop import VALIDATION_SEED_BASE, make_models, make_train_env, final_policy_file, validation_seed
 from navidiff.train.on_policy import make_collector, make_loss, make_optimizer, update
 
@@ -74,6 +75,10 @@ def test_every_option_composes_and_instantiates(option, tmp_path, monkeypatch) -
         _sac_step(cfg, env, actor)
         return
     loss, gae = make_loss(cfg, actor, critic)
+    shared = {id(p) for p in critic.parameters()} & {id(p) for p in actor.parameters()}
+    # experiment=navistar and those built on it share the actor's encoder with the critic (any encoder class)
+    assert bool(shared) == bool(cfg.model.critic.get("share_encoder", False))
+    assert shared == {id(p) for p in actor_encoder(actor).parameters()} or not shared
     optim = make_optimizer(cfg.algo, loss)
     collector = make_collector(env, actor, cfg.algo, frames_per_batch(cfg.algo))
     batch = next(iter(collector))

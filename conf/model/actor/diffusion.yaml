@@ -15,5 +15,6 @@ cond_width: 16  # width of the per-static-obstacle features pooled into I_C (mea
 scale_hidden: [64]  # hidden widths of the MLP giving the mixture's per-dimension pre-tanh std from robot_feat
 init_scale: 0.5  # pre-tanh std of every component at initialisation
 min_scale: 0.01  # floor of the pre-tanh std
+max_scale: null  # ceiling of the pre-tanh std (ScaleMap, as the gaussian actor); null: unbounded softplus
 eps_loss_coeff: 1.0  # weight of the auxiliary epsilon-MSE loss on executed actions (Diffusion-QL / DIPO style); 0 = off
 default_interaction_type: deterministic  # outside set_exploration_type: deterministic (medoid) or random

@@ -5,6 +5,7 @@ hidden: [256, 256]  # hidden widths of the head MLP
 activation: tanh  # hidden activation of the head MLP: tanh, relu, elu, silu
 state_dependent_scale: true  # scale from the MLP; false: a learned state-independent (2,) parameter
 init_scale: 1.0  # pre-tanh std at initialisation (NaviSTAR's Gaussian starts at std 1)
-min_scale: 0.01  # floor of the pre-tanh std: scale = min_scale + softplus(raw + bias)
+min_scale: 0.01  # floor of the pre-tanh std
+max_scale: null  # ceiling of the pre-tanh std, scale = min + (max - min) sigmoid(raw + bias); null: min + softplus(raw + bias), unbounded (a ceiling of 1.5 was tried, docs/training.md § Learning curves)
 loc_bound: 3.0  # |pre-tanh loc| <= loc_bound (tanh(3) = 0.995): keeps draws away from tanh saturation
 default_interaction_type: deterministic  # outside set_exploration_type: deterministic (= mode, squashed median) or random

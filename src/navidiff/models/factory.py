@@ -5,7 +5,7 @@
 fields plus runtime sizes/objects as keyword arguments::
 
     actor = make_actor(cfg.model, env)    # ProbabilisticActor: obs -> action, action_log_prob
-    critic = make_critic(cfg.model, env)  # ValueOperator: obs -> state_value (its own encoder)
+    critic = make_critic(cfg.model, env, actor)  # obs -> state_value (own encoder, or the actor's: share_encoder)
 
 Sizes (agents N, feature widths, history T, action box) are read from the env's specs, never from
 YAML. See docs/models.md.
@@ -34,6 +34,8 @@ from navidiff.models.mixture import UniformTanhMixture
 from navidiff.models.stages import AnchoredGaussianHead, LeapfrogStage, PortHamiltonianStage, ScaleHead
 
 __all__ = [
+    "SHARED_CRITIC",
+    "actor_encoder",
     "build",
     "encoder_in_keys",
     "make_actor",
@@ -48,6 +50,7 @@ __all__ = [
     "make_star_encoder",
     "make_value_critic",
     "observation_sizes",
+    "value_head",
 ]
 
 _OBS = (keys.ROBOT_RC, keys.AGENTS_RC, keys.AGENT_MASK, keys.AGENT_IS_STATIC)
@@ -156,6 +159,7 @@ def make_gaussian_actor(
     init_scale: float = 1.0,
     min_scale: float = 0.01,
     loc_bound: float = 3.0,
+    max_scale: float | None = None,
     default_interaction_type: str = "deterministic",
     ph: TensorDictModule | None = None,
 ) -> ProbabilisticActor:
@@ -182,7 +186,7 @@ def make_gaussian_actor(
     low, high = _box(action_spec)
     enc = _encoder_stage(encoder, encoder_in_keys(history), agents=ph is not None)
     head_args = (encoder.d_model, low.numel(), tuple(hidden), activation, state_dependent_scale, init_scale,
-                 min_scale, loc_bound)
+                 min_scale, loc_bound, max_scale)
     if ph is None:
         stages = [enc, TensorDictModule(GaussianHead(*head_args), in_keys=[keys.ROBOT_FEAT], out_keys=[keys.LOC, keys.SCALE])]
     else:
@@ -235,6 +239,7 @@ def make_diffusion_actor(
     scale_hidden: Sequence[int] = (64,),
     init_scale: float = 0.5,
     min_scale: float = 0.01,
+    max_scale: float | None = None,
     eps_loss_coeff: float = 1.0,
     default_interaction_type: str = "deterministic",
 ) -> ProbabilisticActor:
@@ -257,7 +262,7 @@ def make_diffusion_actor(
     led_in = [keys.ROBOT_FEAT, keys.COND] + ([keys.PH_ACTION] if ph is not None else [])
     led = TensorDictModule(LeapfrogStage(head, low, high, eps_loss_coeff), in_keys=led_in,
                            out_keys=[keys.CAND_ACTIONS, keys.LED_MU, keys.LED_LOGVAR])
-    scale = TensorDictModule(ScaleHead(encoder.d_model, low.numel(), tuple(scale_hidden), init_scale, min_scale),
+    scale = TensorDictModule(ScaleHead(encoder.d_model, low.numel(), tuple(scale_hidden), init_scale, min_scale, max_scale),
                              in_keys=[keys.ROBOT_FEAT], out_keys=[keys.SCALE])
     stages = [enc, cond] + ([ph] if ph is not None else []) + [led, scale]
     return ProbabilisticActor(
@@ -331,13 +336,51 @@ def make_port_hamiltonian(
 
 
 def make_value_critic(
-    *, encoder: nn.Module, history: int, hidden: Sequence[int] = (256, 256), activation: str = "tanh"
-) -> ValueOperator:
-    """State-value critic (``model/critic=value``): obs -> ``state_value`` (*b, 1) via its own encoder."""
+    *,
+    encoder: nn.Module,
+    history: int,
+    hidden: Sequence[int] = (256, 256),
+    activation: str = "tanh",
+    share_encoder: bool = False,
+) -> TensorDictModule:
+    """State-value critic (``model/critic=value``): obs -> ``state_value`` (*b, 1).
+
+    ``share_encoder: false``: a `ValueOperator` with its own encoder (``encoder`` is a fresh instance).
+    ``share_encoder: true``: ``encoder`` is the actor's; the critic is the chain encoder -> ``robot_feat``
+    -> value MLP (`SHARED_CRITIC`), whose last module, the value head on ``robot_feat``, is what the PPO
+    loss runs after the actor has written ``robot_feat`` (one encoder pass per minibatch, `value_head`).
+    """
     if activation not in ACTIVATIONS:
         raise ValueError(f"critic.activation={activation!r}: allowed: {sorted(ACTIVATIONS)}")
+    if not isinstance(share_encoder, bool):
+        raise ValueError(f"critic.share_encoder={share_encoder!r}: must be true or false")
     net = ValueNet(encoder, encoder.d_model, tuple(hidden), activation)
-    return ValueOperator(net, in_keys=encoder_in_keys(history), out_keys=[keys.STATE_VALUE])
+    if not share_encoder:
+        return ValueOperator(net, in_keys=encoder_in_keys(history), out_keys=[keys.STATE_VALUE])
+    head = ValueOperator(net.mlp, in_keys=[keys.ROBOT_FEAT], out_keys=[keys.STATE_VALUE])
+    chain = TensorDictSequential(_encoder_stage(encoder, encoder_in_keys(history), agents=False), head)
+    chain.__dict__[SHARED_CRITIC] = True
+    return chain
+
+
+SHARED_CRITIC = "navidiff_shared_encoder"  # attribute marking a critic built with share_encoder: true
+
+
+def value_head(critic: TensorDictModule) -> TensorDictModule | None:
+    """The value head (``robot_feat`` -> ``state_value``) of a critic that shares the actor's encoder, else None."""
+    return critic[-1] if critic.__dict__.get(SHARED_CRITIC, False) else None
+
+
+def actor_encoder(actor: nn.Module) -> nn.Module:
+    """The crowd encoder of an actor: the module of its stage that writes ``robot_feat`` (unwrapped from
+    `RobotFeatures`); any encoder class (star, mlp, the baselines')."""
+    stages = [m for m in actor.modules() if isinstance(m, TensorDictModule) and not isinstance(m, TensorDictSequential)
+              and keys.ROBOT_FEAT in m.out_keys]
+    if len(stages) != 1:
+        raise ValueError(f"model.critic.share_encoder=true needs an actor with one stage writing {keys.ROBOT_FEAT!r}, "
+                         f"found {len(stages)}")
+    module = stages[0].module
+    return module.encoder if isinstance(module, RobotFeatures) else module
 
 
 def _action_spec(env: Any) -> TensorSpec:
@@ -388,9 +431,17 @@ def _env_cfg(env: Any) -> Any:
     return cfg
 
 
-def make_critic(model_cfg: DictConfig, env: Any) -> ValueOperator:
-    """``model_cfg.encoder`` (a fresh instance) + ``model_cfg.critic`` on ``env``'s specs -> the critic."""
+def make_critic(model_cfg: DictConfig, env: Any, actor: nn.Module | None = None) -> TensorDictModule:
+    """``model_cfg.encoder`` (a fresh instance) + ``model_cfg.critic`` on ``env``'s specs -> the critic.
+
+    With ``model.critic.share_encoder: true`` the critic reads the encoder of ``actor`` (required then).
+    """
     sizes = observation_sizes(env)
-    encoder = make_encoder(model_cfg.encoder, **sizes)
+    if model_cfg.critic.get("share_encoder", False):
+        if actor is None:
+            raise ValueError("model.critic.share_encoder=true: make_critic needs the actor whose encoder it shares")
+        encoder = actor_encoder(actor)
+    else:
+        encoder = make_encoder(model_cfg.encoder, **sizes)
     critic = build(model_cfg.critic, encoder=encoder, history=sizes["history"])
     return _place(critic, env, sizes["history"])

@@ -56,13 +56,42 @@ def inv_softplus(y: float) -> float:
     return y + math.log(-math.expm1(-y))
 
 
+class ScaleMap(nn.Module):
+    """raw (*b, A) -> pre-tanh scale: ``min + softplus(raw + b)``, or ``min + (max - min) sigmoid(raw + b)`` with a
+    ``max_scale``; b is set so that raw = 0 gives ``init_scale``.
+
+    Why a bound: torchrl's TanhNormal evaluates the log-prob of a stored action at most at atanh(1 - 1e-6)
+    ~ 7.25 pre-tanh (float32), so draws beyond it are scored at the wrong point; with an unbounded scale
+    PPO runs grew scales of 2-9 in part of the states (docs/training.md § Learning curves), where a
+    large share of draws saturate, and the approximate KL of an update rose to 3-7.
+    """
+
+    def __init__(self, init_scale: float, min_scale: float, max_scale: float | None = None) -> None:
+        super().__init__()
+        if not 0 < min_scale < init_scale:
+            raise ValueError(f"actor: min_scale={min_scale}, init_scale={init_scale}: need 0 < min_scale < init_scale")
+        if max_scale is not None and not max_scale > init_scale:
+            raise ValueError(f"actor.max_scale={max_scale}: must be > init_scale={init_scale}, or null (unbounded)")
+        self.min_scale, self.max_scale = float(min_scale), None if max_scale is None else float(max_scale)
+        if self.max_scale is None:
+            self.bias = inv_softplus(init_scale - min_scale)
+        else:
+            u = (init_scale - min_scale) / (self.max_scale - min_scale)
+            self.bias = math.log(u / (1.0 - u))
+
+    def forward(self, raw: Tensor) -> Tensor:
+        if self.max_scale is None:
+            return self.min_scale + F.softplus(raw + self.bias)
+        return self.min_scale + (self.max_scale - self.min_scale) * torch.sigmoid(raw + self.bias)
+
+
 class GaussianHead(nn.Module):
     """``robot_feat`` (*b, d) -> ``loc`` (*b, A), ``scale`` (*b, A), pre-tanh parameters of `BoxTanhNormal`.
 
     ``loc = loc_bound * tanh(mlp_loc / loc_bound)``: bounding the pre-tanh location keeps actions
     away from tanh saturation, where the log-prob recomputed from a stored action (PPO) drifts from
-    the one of the draw. ``scale = min_scale + softplus(raw + b)`` with b set so that raw = 0 gives
-    ``init_scale``; raw is an MLP output (``state_dependent_scale``) or a learned (A,) parameter.
+    the one of the draw. ``scale = ScaleMap(init_scale, min_scale, max_scale)(raw)``; raw is an MLP output
+    (``state_dependent_scale``) or a learned (A,) parameter.
     """
 
     def __init__(
@@ -75,15 +104,14 @@ class GaussianHead(nn.Module):
         init_scale: float = 1.0,
         min_scale: float = 0.01,
         loc_bound: float = 3.0,
+        max_scale: float | None = None,
     ) -> None:
         super().__init__()
-        if not 0 < min_scale < init_scale:
-            raise ValueError(f"actor: min_scale={min_scale}, init_scale={init_scale}: need 0 < min_scale < init_scale")
         if not loc_bound > 0:
             raise ValueError(f"actor.loc_bound={loc_bound}: must be > 0")
         self.action_dim, self.state_dependent_scale = action_dim, bool(state_dependent_scale)
-        self.min_scale, self.loc_bound = float(min_scale), float(loc_bound)
-        self.scale_bias = inv_softplus(init_scale - min_scale)
+        self.loc_bound = float(loc_bound)
+        self.scale_map = ScaleMap(init_scale, min_scale, max_scale)
         out = 2 * action_dim if self.state_dependent_scale else action_dim
         self.mlp = make_mlp(feat_dim, hidden, out, activation, out_gain=0.01)
         self.raw_scale = None if self.state_dependent_scale else nn.Parameter(torch.zeros(action_dim))
@@ -96,7 +124,7 @@ class GaussianHead(nn.Module):
         if anchor is not None:
             raw_loc = raw_loc + anchor
         loc = self.loc_bound * torch.tanh(raw_loc / self.loc_bound)
-        return loc, self.min_scale + F.softplus(raw_scale + self.scale_bias)
+        return loc, self.scale_map(raw_scale)
 
 
 class ValueNet(nn.Module):

@@ -20,7 +20,7 @@ from torch import Tensor, nn
 
 from navidiff.models.condition import last_frame
 from navidiff.models.diffusion import LeapfrogHead
-from navidiff.models.heads import GaussianHead, inv_softplus, make_mlp
+from navidiff.models.heads import GaussianHead, ScaleMap, make_mlp
 from navidiff.models.port_hamiltonian import PortHamiltonianLayer
 
 __all__ = ["ANCHOR_SHRINK", "AnchoredGaussianHead", "LeapfrogStage", "PortHamiltonianStage", "ScaleHead",
@@ -120,15 +120,13 @@ class LeapfrogStage(nn.Module):
 
 
 class ScaleHead(nn.Module):
-    """``robot_feat`` (*b, d) -> ``scale`` (*b, A) = min_scale + softplus(mlp + b), = init_scale when mlp = 0."""
+    """``robot_feat`` (*b, d) -> ``scale`` (*b, A) = `ScaleMap` of an MLP output (= init_scale when it is 0)."""
 
     def __init__(self, feat_dim: int, action_dim: int = 2, hidden: tuple[int, ...] = (64,),
-                 init_scale: float = 0.5, min_scale: float = 0.01) -> None:
+                 init_scale: float = 0.5, min_scale: float = 0.01, max_scale: float | None = None) -> None:
         super().__init__()
-        if not 0 < min_scale < init_scale:
-            raise ValueError(f"actor: min_scale={min_scale}, init_scale={init_scale}: need 0 < min_scale < init_scale")
-        self.min_scale, self.bias = float(min_scale), inv_softplus(init_scale - min_scale)
+        self.scale_map = ScaleMap(init_scale, min_scale, max_scale)
         self.mlp = make_mlp(feat_dim, hidden, action_dim, "tanh", out_gain=0.01)
 
     def forward(self, robot_feat: Tensor) -> Tensor:
-        return self.min_scale + torch.nn.functional.softplus(self.mlp(robot_feat) + self.bias)
+        return self.scale_map(self.mlp(robot_feat))

@@ -28,8 +28,9 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from navidiff import keys
+from navidiff.models.factory import value_head
 
-__all__ = ["ADV_EPS", "CRITIC_LOSS_TYPES", "VALUE_PASSES", "OnePassGAE", "check_algo", "frames_per_batch",
+__all__ = ["ADV_EPS", "CRITIC_LOSS_TYPES", "VALUE_PASSES", "OnePassGAE", "SharedEncoderPPOLoss", "check_algo", "frames_per_batch",
            "make_ppo_loss", "normalize_advantage", "write_values"]
 
 CRITIC_LOSS_TYPES = ("l2", "l1", "smooth_l1")
@@ -83,7 +84,7 @@ def make_ppo_loss(
 
     Keys: the action is ``keys.ACTION``, reward / done / terminated are ``keys.REWARD`` /
     ``keys.DONE`` / ``keys.TERMINATED`` (under ``"next"``), the behaviour log-prob is the actor's
-    ``log_prob_keys[0]`` and the value is the critic's ``out_keys[0]``. GAE writes the value,
+    ``log_prob_keys[0]`` and the value is the critic's (or its `value_head`'s) ``out_keys[0]``. GAE writes the value,
     ``advantage`` and ``value_target`` into the batch; the loss reads them back (the stored value is
     the ``V_old`` of the clipped value loss).
 
@@ -102,9 +103,10 @@ def make_ppo_loss(
     check_algo(algo_cfg)
     entropy_coeff = float(algo_cfg["entropy_coeff"])
     clip_value = algo_cfg["clip_value"]
-    loss = ClipPPOLoss(
+    head = value_head(critic)
+    loss = (ClipPPOLoss if head is None else SharedEncoderPPOLoss)(
         actor_network=actor,
-        critic_network=critic,
+        critic_network=critic if head is None else head,
         clip_epsilon=float(algo_cfg["clip_epsilon"]),
         entropy_bonus=entropy_coeff > 0.0,
         entropy_coeff=entropy_coeff,
@@ -113,7 +115,7 @@ def make_ppo_loss(
         normalize_advantage=False,  # done over the whole batch by normalize_advantage (NaviSTAR)
         clip_value=None if clip_value is None else float(clip_value),
     )
-    value_key = critic.out_keys[0]
+    value_key = (critic if head is None else head).out_keys[0]
     loss.set_keys(
         action=keys.ACTION,
         sample_log_prob=actor.log_prob_keys[0],
@@ -133,6 +135,20 @@ def make_ppo_loss(
     return loss, gae
 
 
+class SharedEncoderPPOLoss(ClipPPOLoss):
+    """`ClipPPOLoss` whose critic is a value head on the actor's ``robot_feat`` (``model.critic.share_encoder``).
+
+    The loss runs the actor first (log-prob) and then the critic on the same tensordict, so the head
+    reads the ``robot_feat`` that this minibatch's actor pass has just written, and the value loss's
+    gradient reaches the shared encoder: one encoder forward and backward per minibatch, as NaviSTAR's
+    actor-critic base. The collected (stale, gradient-free) ``robot_feat`` is dropped first, so a critic
+    that ran before the actor would fail on the missing key instead of reading it.
+    """
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:  # type: ignore[override]
+        return super().forward(tensordict.exclude(keys.ROBOT_FEAT, keys.AGENT_FEAT))
+
+
 @torch.no_grad()
 def write_values(batch: TensorDictBase, critic: TensorDictModule, value_key: str = keys.STATE_VALUE) -> int:
     """``V(s)`` and ``("next", V(s'))`` of a collected (envs, steps) batch with one critic pass over the steps.
@@ -140,13 +156,19 @@ def write_values(batch: TensorDictBase, critic: TensorDictModule, value_key: str
     Where the episode goes on (not done) and a later step exists, ``s'`` of step t *is* ``s`` of step
     t + 1 (the collector moves "next" to the root), so its value is copied; the critic runs on the
     "next" observations only at done steps and at the last step of each env. The values equal the
-    two-pass ones (torchrl's GAE) to float rounding. Returns the number of extra next-state rows.
+    two-pass ones (torchrl's GAE) to float rounding. A critic that shares the actor's encoder
+    (`value_head`) reads V(s) from the ``robot_feat`` the collecting actor wrote (the same weights: the
+    update comes after collection). Returns the number of extra next-state rows.
     """
     if batch.batch_dims != 2:
         raise ValueError(f"write_values: needs an (envs, steps) batch, got batch_size {tuple(batch.batch_size)}")
     obs = [k for k in critic.in_keys]
     e, t = batch.shape
-    value = critic(batch.select(*obs).reshape(-1)).get(value_key).reshape(e, t, -1)
+    head = value_head(critic)
+    if head is not None and keys.ROBOT_FEAT in batch.keys():  # the actor's features of the collected steps
+        value = head(batch.select(keys.ROBOT_FEAT).reshape(-1)).get(value_key).reshape(e, t, -1)
+    else:
+        value = critic(batch.select(*obs).reshape(-1)).get(value_key).reshape(e, t, -1)
     nxt = batch.get(keys.NEXT)
     need = nxt.get(keys.DONE).reshape(e, t).clone()
     need[:, -1] = True

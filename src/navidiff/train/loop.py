@@ -58,7 +58,8 @@ def make_models(cfg: DictConfig, env: EnvBase) -> tuple[TensorDictModule, Tensor
     """Actor (ProbabilisticActor) and critic (ValueOperator) from ``cfg.model`` for ``env``."""
     from navidiff.models.factory import make_actor, make_critic
 
-    actor, critic = make_actor(cfg.model, env), make_critic(cfg.model, env)
+    actor = make_actor(cfg.model, env)
+    critic = make_critic(cfg.model, env, actor)
     if any(isinstance(p, UninitializedParameter) for m in (actor, critic) for p in m.parameters()):
         with torch.no_grad():  # lazy layers get their shapes before the optimizer sees them
             td = env.fake_tensordict()
