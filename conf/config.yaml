@@ -9,6 +9,7 @@ defaults:  # one option per group; override on the CLI with group=option
   - model/critic: value  # critic head, own encoder (conf/model/critic/*.yaml)
   - algo: ppo  # training algorithm and its hyperparameters (conf/algo/*.yaml, docs/training.md)
   - logger: csv  # training metrics sink: csv | wandb | none (conf/logger/*.yaml)
+  - language: default  # language commands -> goal and preference (conf/language/default.yaml, docs/language.md)
   - _self_  # fields below override the groups above
   - experiment: null  # experiment=NAME applies conf/experiment/NAME.yaml (# @package _global_) last
   - sweep: null  # sweep=NAME (with -m) applies conf/sweep/NAME.yaml after the experiment: shared budget + sweeper params
@@ -30,6 +31,13 @@ eval:  # the evaluation protocol (navidiff.eval.evaluate; design.md section 5)
   bootstrap_seed: 0  # seed of the bootstrap resampling
   render_episodes: [0]  # test episodes drawn as trajectory figures per setting ([] for none)
   gif: false  # also write an animated GIF of the first rendered episode of each setting
+  preferences: default  # default: every episode at the env's own preference (Table I); grid: recipes/evaluate.py also runs every point of preference_grid on the same test scenes (Table P: preferences.json, table_p.md)
+  preference_grid:  # Table P's points (navidiff.eval.preferences; docs/metrics.md § Preference compliance)
+    humans: [10]  # human counts Table P is evaluated at
+    social_distance: [0.2, 0.4, 0.6]  # m, preferred robot-human gaps, each crossed with every side at full speed
+    sides: [-1, 0, 1]  # passing sides: -1 left, 0 none, +1 right
+    speed_fraction: [0.6, 0.8, 1.0]  # fractions of v_pref, each at default_distance with no side
+    default_distance: 0.25  # m, the social distance of the speed points (the env default, conf/env/navistar.yaml)
 output_dir: outputs  # root folder of single runs; multiruns go under multirun/
 action_frame: robot  # learned holonomic policies command (vx, vy) with +x towards the goal, rotated to the world frame for the simulator | world
 experiment_name: default  # names the training run folder and the policy in reports; experiment files set it

@@ -4,7 +4,9 @@
 
 Subscribes to people (geometry_msgs/PoseArray, or people_msgs/People with --people-type people),
 odometry (nav_msgs/Odometry) and the goal (geometry_msgs/PoseStamped; a new goal resets the
-Planner); publishes geometry_msgs/Twist on cmd_vel every time_step of the policy's config. People,
+Planner) and language commands (std_msgs/String on --command-topic, `Planner.command`: a goal and the
+preference; a command that does not parse is logged and ignored); publishes geometry_msgs/Twist on
+cmd_vel every time_step of the policy's config. People,
 odometry and goal must share one fixed frame (the odometry frame; no tf lookup is done). Needs a
 sourced ROS 2 install (rclpy); --help works without it.
 """
@@ -25,6 +27,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--odom-topic", default="/odom", help="nav_msgs/Odometry of the robot")
     p.add_argument("--goal-topic", default="/goal_pose", help="geometry_msgs/PoseStamped goal (RViz 2D Goal Pose)")
     p.add_argument("--cmd-vel-topic", default="/cmd_vel", help="geometry_msgs/Twist output, in the robot frame")
+    p.add_argument("--command-topic", default="/navidiff/command",
+                   help="std_msgs/String language commands (Planner.command: goal and preference; docs/language.md)")
+    p.add_argument("--command", default=None, help="a language command to start with, e.g. 'keep 1 m from people'")
     p.add_argument("--rate", type=float, default=None, help="control rate in Hz (default: 1 / config time_step)")
     p.add_argument("--goal-tolerance", type=float, default=0.2, help="m: within this of the goal, publish zero")
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
@@ -42,6 +47,7 @@ def main(argv: list[str] | None = None) -> None:
         from geometry_msgs.msg import PoseArray, PoseStamped, Twist
         from nav_msgs.msg import Odometry
         from rclpy.node import Node
+        from std_msgs.msg import String
     except ImportError as e:
         raise SystemExit(f"ros2_planner_node needs rclpy and the ROS 2 message packages ({e}); source ROS 2 first")
     import numpy as np
@@ -53,11 +59,13 @@ def main(argv: list[str] | None = None) -> None:
     load = Planner.from_exported if args.checkpoint.endswith(".pt2") else Planner.from_checkpoint
     planner = load(args.checkpoint)
     time_step = planner.settings.time_step
+    if args.command:
+        planner.command(args.command)  # a parse error stops the node here, before anything moves
 
     class PlannerNode(Node):
         def __init__(self) -> None:
             super().__init__("navidiff_planner")
-            self.people, self.odom, self.goal = np.zeros((0, 4)), None, None
+            self.people, self.odom, self.goal = np.zeros((0, 4)), None, planner.goal
             self.ids: list | None = None
             self.tracker, self.stamp = NearestNeighbourTracker(), None
             if args.people_type == "people":
@@ -67,6 +75,7 @@ def main(argv: list[str] | None = None) -> None:
                 self.create_subscription(PoseArray, args.people_topic, self.on_poses, 10)
             self.create_subscription(Odometry, args.odom_topic, self.on_odom, 10)
             self.create_subscription(PoseStamped, args.goal_topic, self.on_goal, 10)
+            self.create_subscription(String, args.command_topic, self.on_command, 10)
             self.pub = self.create_publisher(Twist, args.cmd_vel_topic, 10)
             self.create_timer(1.0 / args.rate if args.rate else time_step, self.on_timer)
 
@@ -94,13 +103,26 @@ def main(argv: list[str] | None = None) -> None:
             planner.reset()  # a new goal is a new episode: fresh window and tracks
             self.get_logger().info(f"new goal {self.goal}")
 
+        def on_command(self, msg) -> None:
+            from navidiff.language import CommandError
+
+            try:
+                command = planner.command(msg.data)
+            except CommandError as e:  # keep going with the previous goal and preference
+                self.get_logger().warning(str(e))
+                return
+            if command.goal is not None and command.goal != self.goal:
+                self.goal = planner.goal
+                planner.reset()
+            self.get_logger().info(f"command {msg.data!r}: goal {self.goal}, preference {planner.preference}")
+
         def on_timer(self) -> None:
             cmd = Twist()
             if self.odom is not None and self.goal is not None:
                 px, py, vx, vy, yaw = self.odom
                 if math.hypot(self.goal[0] - px, self.goal[1] - py) > args.goal_tolerance:
                     a, b = planner.act({"px": px, "py": py, "vx": vx, "vy": vy, "theta": yaw}, self.people,
-                                       self.goal, ids=self.ids)
+                                       self.goal, ids=self.ids)  # preference: the last command's
                     if planner.settings.kinematics == "unicycle":
                         cmd.linear.x, cmd.angular.z = a, b
                     else:  # world-frame (vx, vy) -> the robot frame of cmd_vel

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from navidiff.language.parser import CLOSE, GIVE_SPACE, SLOW, RuleParser, load_places
+from navidiff.language.parser import CLOSE, GIVE_SPACE, MODERATE, NOT_TOO_CLOSE, SLOW, RuleParser, load_places
 from navidiff.language.schema import DEFAULT_PREFERENCE, Command, CommandError
 from navidiff.sim.config import PreferenceConfig
 
@@ -62,6 +62,16 @@ ACCEPTED = [
     ("pass on the right and keep right", (None, None, None, 1, None)),
     ("Head to the kitchen, give people space, keep left and walk slowly.", (KITCHEN, "kitchen", GIVE_SPACE, -1, SLOW)),
     ("please go to (1.5, 2) at half speed keeping 2 m from people", ((1.5, 2.0), None, 2.0, None, 0.5)),
+    # how people phrase it: verb forms, polite words, relative phrasings (docs/language.md)
+    ("walk slowly to the kitchen passing people on the left", (KITCHEN, "kitchen", None, -1, SLOW)),
+    ("overtaking people on the right, go to the door", (DOOR, "door", None, 1, None)),
+    ("could you please go to the kitchen, thanks", (KITCHEN, "kitchen", None, None, None)),
+    ("give everyone lots of room", (None, None, 1.5, None, None)),
+    ("not too close", (None, None, NOT_TOO_CLOSE, None, None)),
+    ("not so close to the people and go to the door", (DOOR, "door", NOT_TOO_CLOSE, None, None)),
+    ("go to the kitchen but not too fast", (KITCHEN, "kitchen", None, None, MODERATE)),
+    ("a little slower please", (None, None, None, None, MODERATE)),
+    ("a bit faster", (None, None, None, None, 1.0)),
 ]
 
 # text -> (substrings of the message, understood, not_understood)

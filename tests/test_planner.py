@@ -231,3 +231,45 @@ def test_ros2_node_help_runs_without_rclpy() -> None:
                          capture_output=True, text=True, timeout=60, env={"PATH": "/usr/bin:/bin"})
     assert out.returncode == 0, out.stderr[-2000:]
     assert "rclpy" in out.stdout and "--checkpoint" in out.stdout
+
+
+def test_command_text_sets_goal_and_preference_and_warns(gaussian, tmp_path) -> None:
+    """Planner.command: text -> goal + I_C for act(); warns for a policy that ignores I_C and out-of-range values."""
+    import warnings
+
+    from navidiff.language import CommandError, RuleParser
+    from navidiff.deploy.planner import reads_preference
+
+    parser = RuleParser({"door": (0.0, 4.0)})
+    navistar = Planner(*gaussian)  # a Gaussian actor without PH / diffusion: does not read the preference
+    assert reads_preference(navistar.policy) is False
+    with pytest.raises(ValueError, match="no goal"):
+        navistar.act([0.0, 0.0, 0.0, 0.0], None)
+    with pytest.warns(UserWarning, match="does not read the preference"):
+        navistar.command("go to the door slowly", parser)
+    assert navistar.goal == (0.0, 4.0) and navistar.preference[2] == pytest.approx(0.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        navistar.command("go to the door", parser)  # a goal alone: nothing to warn about
+    policy, config = _build(["model/ph=port_hamiltonian"])
+    ph = Planner(policy, config, clip=False)
+    assert reads_preference(ph.policy) is True
+    cmd = ph.command("go to the door, keep 40 cm from people and pass on the left", parser)
+    default_speed = ph.settings.preference[2]  # unmentioned: the config's default
+    assert cmd.place == "door" and ph.preference == (pytest.approx(0.4), -1.0, default_speed)
+    state, people = [0.0, 0.0, 0.0, 0.0], [[0.3, 0.6], [-0.5, 1.5]]
+    ph.reset()
+    by_command = ph.act(state, people)
+    ph.reset()
+    explicit = ph.act(state, people, goal=(0.0, 4.0), preferences=[ph.preference[0], -1.0, default_speed])
+    assert by_command == explicit  # act() without goal / preferences uses the command's
+    ph.reset()
+    assert ph.act(state, people, goal=(0.0, 4.0), preferences=[0.6, 1.0, 1.0]) != explicit  # I_C is read
+    with pytest.warns(UserWarning, match="social_distance 1.5 m .trained on 0.2-0.6 m."):
+        ph.command("give people plenty of space", parser)  # 1.5 m: outside the trained 0.2-0.6 m
+    assert ph.goal == (0.0, 4.0)  # a command without a goal keeps the current one
+    with pytest.raises(CommandError, match="unknown place 'moon'"):
+        ph.command("go to the moon", parser)
+    exported = Planner.from_exported(ph.export(tmp_path / "ph.pt2"))
+    assert reads_preference(exported.policy) is True and exported.settings.trained_preference == (
+        (0.2, 0.6), (-1, 0, 1), (0.5, 1.0))

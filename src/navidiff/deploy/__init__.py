@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from navidiff.deploy.export import ExportedPolicy, ExportError, PolicyCore, export_policy, load_exported
-from navidiff.deploy.planner import NearestNeighbourTracker, Planner, PlannerSettings, SlotAssigner
+from navidiff.deploy.planner import NearestNeighbourTracker, Planner, PlannerSettings, SlotAssigner, reads_preference
 from navidiff.deploy.policy import DeployPolicy, ObservationHistory, make_deploy_policy
 
 __all__ = [
     "DeployPolicy", "ExportError", "ExportedPolicy", "NearestNeighbourTracker", "ObservationHistory", "Planner",
     "PlannerSettings", "PolicyCore", "SlotAssigner", "export_policy", "load_exported", "make_deploy_policy",
+    "reads_preference",
 ]

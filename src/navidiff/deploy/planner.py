@@ -39,7 +39,7 @@ from navidiff.envs.action_frame import robot_to_world
 from navidiff.sim.config import EnvConfig
 from navidiff.sim.kinematics import holonomic
 
-__all__ = ["NearestNeighbourTracker", "Planner", "PlannerSettings", "SlotAssigner"]
+__all__ = ["NearestNeighbourTracker", "Planner", "PlannerSettings", "SlotAssigner", "reads_preference"]
 
 
 @dataclass(frozen=True)
@@ -54,6 +54,8 @@ class PlannerSettings:
     max_angular_speed: float  # rad/s, unicycle clip
     n_agents: int  # N, agent slots of the policy
     preference: tuple[float, float, float]  # default [social_distance, side, speed_fraction] (the env's fixed one)
+    # what the policy was trained on: ((distance lo, hi) m, sides, (speed fraction lo, hi)); None: unknown
+    trained_preference: tuple | None = None
 
     @classmethod
     def from_config(cls, config: Mapping[str, Any] | DictConfig) -> "PlannerSettings":
@@ -62,9 +64,39 @@ class PlannerSettings:
             config = OmegaConf.to_container(config, resolve=True)
         env = EnvConfig.from_dict(config["env"] if "env" in config else config)
         pr = env.preference
+        trained = ((float(pr.social_distance_range[0]), float(pr.social_distance_range[1])),
+                   tuple(int(v) for v in pr.sides),
+                   (float(pr.speed_fraction_range[0]), float(pr.speed_fraction_range[1])))
         return cls(float(env.time_step), float(env.robot.radius), float(env.robot.v_pref), float(env.human_radius),
                    str(env.robot.kinematics), float(env.robot.max_angular_speed), int(env.num_agents),
-                   (float(pr.social_distance_range[0]), float(pr.sides[0]), float(pr.speed_fraction_range[0])))
+                   (float(pr.social_distance_range[0]), float(pr.sides[0]), float(pr.speed_fraction_range[0])), trained)
+
+    def outside_training(self, preference: Sequence[float]) -> list[str]:
+        """The entries of ``preference`` outside what the policy was trained on, as readable phrases."""
+        if self.trained_preference is None:
+            return []
+        (d_lo, d_hi), sides, (f_lo, f_hi) = self.trained_preference
+        d, side, f = (float(v) for v in preference)
+        out = []
+        if not d_lo - 1e-6 <= d <= d_hi + 1e-6:
+            out.append(f"social_distance {d:g} m (trained on {d_lo:g}-{d_hi:g} m)")
+        if int(round(side)) not in [int(v) for v in sides]:
+            out.append(f"passing_side {int(round(side)):+d} (trained on {sorted(int(v) for v in sides)})")
+        if not f_lo - 1e-6 <= f <= f_hi + 1e-6:
+            out.append(f"speed_fraction {f:g} (trained on {f_lo:g}-{f_hi:g})")
+        return out
+
+
+def reads_preference(policy: Any) -> bool | None:
+    """Whether a policy reads ``preference`` (a module inside it has it as an input); None when unknown (an
+    export without that record)."""
+    if isinstance(policy, ExportedPolicy):
+        value = policy.meta.get("reads_preference")
+        return None if value is None else bool(value)
+    from tensordict.nn import TensorDictModuleBase
+
+    return any(keys.PREFERENCE in getattr(m, "in_keys", ()) for m in policy.modules()
+               if isinstance(m, TensorDictModuleBase))
 
 
 class NearestNeighbourTracker:
@@ -184,7 +216,10 @@ class Planner:
                  gate: float = 1.0, clip: bool = True) -> None:
         if config is None and isinstance(policy, ExportedPolicy) and "planner" in policy.meta:
             stored = policy.meta["planner"]
-            config = PlannerSettings(**{**stored, "preference": tuple(stored["preference"])})
+            trained = stored.get("trained_preference")
+            config = PlannerSettings(**{**stored, "preference": tuple(stored["preference"]),
+                                        "trained_preference": None if trained is None else
+                                        (tuple(trained[0]), tuple(trained[1]), tuple(trained[2]))})
         if config is None:
             raise ValueError("Planner: pass config (the run's config dict) for this policy")
         self.settings = config if isinstance(config, PlannerSettings) else PlannerSettings.from_config(config)
@@ -202,6 +237,8 @@ class Planner:
             raise TypeError(f"Planner: policy must be a DeployPolicy or an ExportedPolicy, got {type(policy).__name__}")
         self.tracker, self.assigner = NearestNeighbourTracker(gate), SlotAssigner(self.slots)
         self.last_observation: dict[str, Any] = {}
+        self.goal: tuple[float, float] | None = None  # set by `command`, used when act() gets no goal
+        self.preference: tuple[float, float, float] = tuple(self.settings.preference)  # set by `command`
         self.reset()
 
     # --- construction ----------------------------------------------------------------------------
@@ -236,7 +273,8 @@ class Planner:
         if not isinstance(self.policy, DeployPolicy):
             raise TypeError("Planner.export: this Planner already runs an export")
         return export_policy(self.policy, make_example_inputs(self.history, self.slots), path,
-                             metadata={"planner": {**asdict(self.settings), "n_agents": self.slots}})
+                             metadata={"planner": {**asdict(self.settings), "n_agents": self.slots},
+                                       "reads_preference": reads_preference(self.policy)})
 
     # --- acting ----------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -246,8 +284,39 @@ class Planner:
         self.assigner.reset()
         (self.policy if self._obs is None else self._obs).reset()
 
+    def command(self, command: Any, parser: Any = None) -> Any:
+        """Sets the goal and preference of the following `act` calls from a `navidiff.language.Command` or
+        its text (parsed by ``parser``, default `navidiff.language.make_parser()`: the rule parser and
+        conf/language/places.yaml). Unmentioned preference entries take the config's; a command without a
+        goal keeps the current one. Warns (`UserWarning`) when the policy does not read the preference
+        (NaviSTAR and the baselines: the command then only sets the goal) and when a value lies outside
+        the range the policy was trained on. Raises `CommandError` for text it cannot parse. Returns the
+        parsed command.
+        """
+        import warnings
+
+        from navidiff.language import Command, make_parser
+
+        if isinstance(command, str):
+            command = (parser if parser is not None else make_parser()).parse(command)
+        if not isinstance(command, Command):
+            raise TypeError(f"Planner.command: a Command or its text, got {type(command).__name__}")
+        pref = tuple(command.to_preference(self.settings.preference))
+        mentioned = any(v is not None for v in (command.social_distance, command.passing_side, command.speed_fraction))
+        if mentioned and reads_preference(self.policy) is False:
+            warnings.warn(f"Planner.command: this policy does not read the preference; {command.text!r} sets "
+                          "only its goal (a NaviDIFF policy follows distance, side and speed)", UserWarning, stacklevel=2)
+        outside = self.settings.outside_training(pref)
+        if mentioned and outside:
+            warnings.warn("Planner.command: outside what the policy was trained on: " + "; ".join(outside),
+                          UserWarning, stacklevel=2)
+        if command.goal is not None:
+            self.goal = (float(command.goal[0]), float(command.goal[1]))
+        self.preference = pref
+        return command
+
     def act(self, robot_state: Mapping[str, float] | Sequence[float] | np.ndarray, detections: Any,
-            goal: Sequence[float], preferences: Sequence[float] | None = None, static: Any = None, *,
+            goal: Sequence[float] | None = None, preferences: Sequence[float] | None = None, static: Any = None, *,
             dt: float | None = None, ids: Sequence[Hashable] | None = None) -> tuple[float, float]:
         """One control step -> the command ``(vx, vy)`` in the world frame (unicycle: ``(v, omega)``).
 
@@ -256,12 +325,17 @@ class Planner:
                 optionally ``v_pref``), world frame; radius defaults to the config's.
             detections: people, (P, 2) positions, (P, 3) positions + radius, (P, 4) + velocities,
                 (P, 5) + velocities + radius; None or empty for nobody.
-            goal: ``(gx, gy)``. preferences: ``(social_distance, side, speed_fraction)``; None: the config's.
+            goal: ``(gx, gy)``; None: the last `command`'s. preferences: ``(social_distance, side,
+                speed_fraction)``; None: the last `command`'s, else the config's.
             static: static obstacles, (S, 2) positions or (S, 3) + radius (zero velocity).
             dt: s since the previous call, for the velocity estimate (default: the config's time_step).
             ids: the tracker's identity of each detection (matching by id instead of nearest neighbour).
         """
         st = self.settings
+        if goal is None:
+            if self.goal is None:
+                raise ValueError("Planner.act: no goal: pass goal=(gx, gy) or give one with Planner.command(...)")
+            goal = self.goal
         robot = self._robot(robot_state, goal)
         people = _rows(detections, (2, 3, 4, 5), "detections")
         obst = _rows(static, (2, 3), "static")
@@ -278,7 +352,7 @@ class Planner:
         seen = slots >= 0
         agents[slots[seen]], mask[slots[seen]] = rows[seen], True
         is_static[slots[seen]] = np.arange(len(rows))[seen] >= len(people)
-        pref = st.preference if preferences is None else tuple(float(v) for v in preferences)
+        pref = self.preference if preferences is None else tuple(float(v) for v in preferences)
         obs = {keys.ROBOT_STATE: torch.tensor(robot, dtype=torch.float32).unsqueeze(0),
                keys.AGENTS: torch.tensor(agents, dtype=torch.float32).unsqueeze(0),
                keys.AGENT_MASK: torch.from_numpy(mask).unsqueeze(0),

@@ -142,7 +142,7 @@ def evaluate(
         "seconds": round(time.perf_counter() - t0, 3),
         "config": OmegaConf.to_container(cfg, resolve=True),
     }
-    _write_json(out / "metrics.json", result)
+    write_json(out / "metrics.json", result)
     (out / "table.md").write_text(table_markdown([result]))
     bar_chart({f"{policy_name} ({h})": s for h, s in settings.items()}, out / "chart.png",
               title=f"{policy_name}: {episodes} test episodes per setting")
@@ -177,7 +177,8 @@ def _clean(x: Any) -> Any:
     return x
 
 
-def _write_json(path: Path, obj: Any) -> None:
+def write_json(path: Path, obj: Any) -> None:
+    """``obj`` as strict JSON (NaN / inf as null) into ``path``, atomically (a temporary file, then a rename)."""
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(_clean(obj), indent=2, allow_nan=False))
     tmp.replace(path)
@@ -193,4 +194,4 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
             w.writerow({k: ("" if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()})
 
 
-__all__ = ["TEST_SEED_BASE", "evaluate", "evaluate_setting", "git_revision", "load_policy", "test_seed"]
+__all__ = ["TEST_SEED_BASE", "evaluate", "evaluate_setting", "git_revision", "load_policy", "test_seed", "write_json"]

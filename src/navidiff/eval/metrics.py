@@ -18,6 +18,7 @@ import torch
 from torch import Tensor
 
 from navidiff import keys
+from navidiff.eval.compliance import compliance
 
 SOCIAL_SCORE_VERSION = "navidiff-ss-v1"
 Z_95 = 1.959964  # standard-normal quantile of 0.975
@@ -125,7 +126,8 @@ def per_episode(record: Record, *, discomfort_dist: float = DISCOMFORT_DIST, gam
         ``optimal_length`` (``L*``, m), ``discomfort_steps`` (int), ``discomfort_frequency``
         (discomfort steps / ``S``), ``d_min_discomfort`` (mean ``d_min_t`` over discomfort steps,
         NaN if none), ``min_separation`` (min ``d_min_t`` over alive steps, NaN if no agent was
-        ever present), ``discounted_return``, ``jerk`` (m/s^3, NaN if ``S < 3``), ``social_score``.
+        ever present), ``discounted_return``, ``jerk`` (m/s^3, NaN if ``S < 3``), ``social_score``; with a
+        ``preference`` (B, 3) in the record also the compliance values of `navidiff.eval.compliance.compliance`.
         Discomfort counts every alive step, the terminal one included (a collision step has
         ``d_min_t < 0`` and is a discomfort step).
     """
@@ -146,6 +148,7 @@ def per_episode(record: Record, *, discomfort_dist: float = DISCOMFORT_DIST, gam
     sep = torch.cat((torch.where(alive, d, torch.full_like(d, math.inf)), d.new_full((d.shape[0], 1), math.inf)), -1)
     sep = sep.amin(-1)
     nav_time = steps.to(length.dtype) * dt
+    extra = compliance(record) if "preference" in record else {}
     return {
         "success": success,
         "collision": event == keys.EVENT_COLLISION,
@@ -161,6 +164,7 @@ def per_episode(record: Record, *, discomfort_dist: float = DISCOMFORT_DIST, gam
         "discounted_return": discounted_return(record["reward"], alive, record["v_pref"], dt, gamma),
         "jerk": mean_jerk(record["robot_vel"], alive, dt),
         "social_score": social_score(success, torch.nan_to_num(freq, nan=0.0), length, optimal),
+        **extra,
     }
 
 
@@ -235,6 +239,16 @@ _MEANS: dict[str, tuple[str, str | None, str | None]] = {
     "discounted_return": ("discounted_return", None, None),
     "jerk": ("jerk", None, None),
     "social_score": ("social_score", None, None),
+    # preference compliance (records with a `preference`; navidiff.eval.compliance)
+    "distance_compliance": ("distance_compliance", None, None),
+    "distance_shortfall": ("distance_shortfall", None, None),
+    "min_human_gap": ("min_human_gap", None, None),
+    "speed_ratio": ("speed_ratio", None, None),
+    "speed_ratio_success": ("speed_ratio", "success", None),
+    "speed_error": ("speed_error", None, None),
+    "speed_error_success": ("speed_error", "success", None),
+    "side_compliance": ("side_compliance", None, None),
+    "side_compliance_pooled": ("side_compliance", None, "passes"),
 }
 
 
@@ -258,7 +272,9 @@ def summarize(data: Record, *, bootstrap: int = 1000, seed: int = 0) -> dict[str
         (all discomfort steps / all alive steps, CrowdNav's), ``d_min_discomfort`` (mean of
         per-episode means), ``d_min_discomfort_pooled`` (mean over all discomfort steps,
         CrowdNav's), ``min_separation``, ``discounted_return``, ``jerk``, ``social_score`` (over
-        all episodes, failures at 0): the value, ``*_ci`` ``[lo, hi]`` 95 % percentile-bootstrap
+        all episodes, failures at 0), and with a preference ``distance_compliance``, ``distance_shortfall``,
+        ``min_human_gap``, ``speed_ratio`` / ``speed_error`` (all, and ``*_success``), ``side_compliance``
+        (mean of per-episode shares) and ``side_compliance_pooled`` (passes on side / passes): the value, ``*_ci`` ``[lo, hi]`` 95 % percentile-bootstrap
         interval and ``*_n`` the number of episodes with a valid (non-NaN) value. A mean without
         valid episodes is None (JSON null), its interval ``[None, None]``. Also ``bootstrap`` and
         ``bootstrap_seed``.
@@ -281,11 +297,14 @@ def summarize(data: Record, *, bootstrap: int = 1000, seed: int = 0) -> dict[str
         "unfinished": n - sum(counts.values()),
         "steps": int(ep["steps"].sum()),
         "discomfort_steps": int(ep["discomfort_steps"].sum()),
+        **({"passes": int(ep["passes"].sum())} if "passes" in ep else {}),
     }
     for name, k in counts.items():
         out[f"{name}_rate"] = _num(k / n) if n else None
         out[f"{name}_rate_ci"] = [_num(v) for v in wilson_interval(k, n)]
     for name, (key, subset, weight) in _MEANS.items():
+        if key not in ep:  # compliance values need a record with the preference
+            continue
         values = ep[key].to(torch.float64)
         if subset is not None:
             values = torch.where(ep[subset], values, torch.full_like(values, math.nan))

@@ -11,7 +11,9 @@ import yaml
 
 # two-sided 95 % Student-t quantiles t_{0.975, n-1} for n = 2 .. 10 seeds (more: the normal 1.96)
 _RANGE = {"success_rate": (0.0, 1.0), "collision_rate": (0.0, 1.0), "timeout_rate": (0.0, 1.0),
-          "social_score": (0.0, 100.0), "navigation_time": (0.0, math.inf)}
+          "social_score": (0.0, 100.0), "navigation_time": (0.0, math.inf),
+          "distance_compliance": (0.0, 1.0), "side_compliance_pooled": (0.0, 1.0), "speed_ratio_success": (0.0, math.inf),
+          "speed_error_success": (0.0, math.inf)}
 # Table I's row order (the sweep's methods); other policies follow in first-seen order
 TABLE1_ORDER = ("orca", "social_force", "cadrl", "sarl", "rgl", "dsrnn", "navistar", "navistar_ph", "navistar_diff",
                 "navidiff")

@@ -42,7 +42,8 @@ def rollout_events(
         episode, and per step ``robot_vel`` (B, T, 2) the velocity applied (so
         ``robot[:, t+1] = robot[:, t] + robot_vel[:, t] * dt``), ``d_min_t`` (B, T) the swept
         distance of the step, ``reward`` (B, T), ``alive`` (B, T) bool (``t < steps``: the step
-        belongs to the episode, the terminal one included); ``dt`` is ``env.cfg.time_step`` (float).
+        belongs to the episode, the terminal one included); ``preference`` (B, 3) the episode's
+        [social_distance, passing_side, speed_fraction]; ``dt`` is ``env.cfg.time_step`` (float).
     """
     max_steps = env.cfg.max_steps if max_steps is None else max_steps
     td = env.reset()
@@ -50,6 +51,7 @@ def rollout_events(
     robot, agents = [td[keys.ROBOT_STATE][:, :2].clone()], [td[keys.AGENTS][..., :2].clone()]
     mask_t = [td[keys.AGENT_MASK].clone()]
     start, v_pref = td[keys.ROBOT_STATE][:, :2].clone(), td[keys.ROBOT_STATE][:, 7].clone()
+    preference = td[keys.PREFERENCE].clone()  # drawn at reset, constant over the episode
     vel, d_min_t, reward, alive = [], [], [], []
     event = torch.zeros(b, dtype=torch.long, device=env.device)
     steps = torch.full((b,), max_steps, dtype=torch.long, device=env.device)
@@ -96,5 +98,6 @@ def rollout_events(
         "d_min_t": torch.stack(d_min_t, 1),
         "reward": torch.stack(reward, 1),
         "alive": torch.stack(alive, 1),
+        "preference": preference,
         "dt": float(env.cfg.time_step),
     }

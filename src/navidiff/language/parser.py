@@ -24,14 +24,16 @@ CLOSE = 0.1  # m, "stay close", "you can get close to people"
 VERY_SLOW = 0.25  # fraction of v_pref, "very slowly", "at a crawl"
 SLOW = 0.5  # fraction of v_pref, "slowly", "carefully", "no rush"
 MODERATE = 0.75  # fraction of v_pref, "moderate speed"
-FULL = 1.0  # fraction of v_pref, "normal speed", "fast", "hurry"
+FULL = 1.0  # fraction of v_pref, "normal speed", "fast", "hurry", "a bit faster" (the default is full speed already)
+NOT_TOO_CLOSE = 0.5  # m, "not too close", "not so close to people"
 
 STOP_WORDS = frozenset(
     "a an the please pls kindly and then also now just ok okay so but while as when all times always "
     "i i'd id i'm we you your my me us it robot let's lets would like want need could can should must will "
     "to towards toward into at on in of for with by go head drive walk move navigate travel proceed get come return "
     "take bring keep stay maintain remain pass overtake be try make sure back way "
-    "going heading driving walking moving keeping staying passing".split())
+    "going heading driving walking moving keeping staying passing "
+    "thanks thank thankyou cheers hey hi hello dear mate buddy".split())
 
 _NUM = r"-?(?:\d+(?:\.\d+)?|\.\d+)"
 _PEOPLE = r"(?:people|persons?|humans?|pedestrians?|others|everyone|everybody|anyone|anybody|crowds?|folks)"
@@ -57,6 +59,8 @@ def _unit_scale(unit: str) -> float:
 # word phrases: (field, value, pattern); earlier entries win, so "no hurry" comes before "hurry"
 _SPACE = rf"(?:give|leave|allow)\s+(?:the\s+)?(?:{_PEOPLE}\s+)?"
 _PHRASES: list[tuple[str, Any, str]] = [
+    # relative phrasings come before the absolute ones they contain ("not too close" is not "close")
+    ("social_distance", NOT_TOO_CLOSE, rf"not\s+(?:too|so|very)\s+close(?:\s+to\s+(?:the\s+)?{_PEOPLE})?"),
     ("social_distance", PLENTY_OF_SPACE,
      rf"{_SPACE}(?:plenty\s+of|lots\s+of|a\s+lot\s+of)\s+(?:personal\s+)?(?:space|room){_PEOPLE_AFTER}"),
     ("social_distance", PLENTY_OF_SPACE, rf"(?:give\s+)?(?:(?:the\s+)?{_PEOPLE}\s+)?a\s+wide\s+berth{_PEOPLE_AFTER}"),
@@ -72,6 +76,10 @@ _PHRASES: list[tuple[str, Any, str]] = [
     ("social_distance", CLOSE,
      rf"(?:(?:you\s+)?(?:can|may)\s+(?:get|go|pass)\s+|stay\s+|keep\s+)?(?:very\s+|really\s+)?"
      rf"close(?:\s+to\s+(?:the\s+)?{_PEOPLE}|(?!\s+(?:to\b|@)))(?:\s+is\s+(?:ok|okay|fine))?"),
+    # relative speed phrasings ("not too fast" is not "fast")
+    ("speed_fraction", MODERATE,
+     r"not\s+(?:too|so|very)\s+(?:fast|quick(?:ly)?|slow(?:ly)?)|(?:a\s+(?:bit|little)|slightly|somewhat)\s+slower"),
+    ("speed_fraction", FULL, r"(?:a\s+(?:bit|little)|slightly|somewhat)\s+(?:faster|quicker|more\s+quickly)"),
     ("speed_fraction", VERY_SLOW,
      r"(?:very|really|extra|super)\s+slow(?:ly)?|(?:at\s+)?a\s+crawl|crawl|(?:at\s+)?a\s+snail'?s\s+pace"),
     ("speed_fraction", SLOW,
@@ -88,7 +96,8 @@ _PHRASES: list[tuple[str, Any, str]] = [
      r"(?:(?:on|by)\s+)?(?:either|any|whichever|both)\s+sides?(?:\s+is\s+(?:fine|ok|okay))?|either\s+way|"
      r"no\s+side\s+preference|(?:the\s+)?side\s+(?:does\s*n'?t|doesnt)\s+matter"),
     ("passing_side", "side",
-     rf"(?:(?:pass|overtake|keep|stay|walk|go|move|drive|bear)\s+(?:(?:the\s+)?{_PEOPLE}\s+)?)?"
+     rf"(?:(?:pass(?:ing)?|overtak(?:e|ing)|keep(?:ing)?|stay(?:ing)?|walk(?:ing)?|go(?:ing)?|mov(?:e|ing)|"
+     rf"driv(?:e|ing)|bear(?:ing)?)\s+(?:(?:the\s+)?{_PEOPLE}\s+)?)?"
      r"(?:(?:on|to|by|at)\s+)?(?:the\s+|your\s+|my\s+|their\s+)?(?P<side>left|right)(?:\s+hand)?(?:\s+side)?"
      rf"(?:\s+of\s+(?:the\s+)?{_PEOPLE})?(?!\s+(?:now|away|here|there)\b)"),
 ]

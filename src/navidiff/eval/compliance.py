@@ -1,0 +1,107 @@
+"""Preference compliance: does the robot keep the social distance, passing side and speed it was asked for?
+
+Per-episode values from a rollout record (`navidiff.eval.rollout.rollout_events`) that holds the episode's
+``preference`` (B, 3) = [social_distance m, passing_side -1/0/+1, speed_fraction] (`keys.PREFERENCE`). Only
+alive steps count; humans are the real, non-static agents of ``agent_mask_t``. The formulas are written out
+in docs/metrics.md § Preference compliance; the side convention is the one of the teachers' social reward
+(`navidiff.rlhf.teachers.social_reward`): side +1 (pass on the right) keeps the human on the robot's left.
+"""
+from __future__ import annotations
+
+from typing import Mapping
+
+import torch
+from torch import Tensor
+
+__all__ = ["MOVING_FRACTION", "SIDE_RADIUS", "compliance", "human_gap", "pass_sides"]
+
+MOVING_FRACTION = 0.05  # a step is "moving" when the executed speed exceeds this fraction of v_pref
+SIDE_RADIUS = 1.5  # m, centre distance within which a human crossing abeam counts as passed (the teachers' side_radius)
+
+
+def _masked_mean(values: Tensor, mask: Tensor) -> Tensor:
+    count = mask.sum(-1)
+    total = torch.where(mask, values, torch.zeros_like(values)).sum(-1)
+    return torch.where(count > 0, total / count.clamp_min(1), torch.full_like(total, float("nan")))
+
+
+def _humans(record: Mapping[str, Tensor]) -> Tensor:
+    """(B, T+1, N) bool: real, non-static agents at every state."""
+    return record["agent_mask_t"].bool() & ~record["agent_is_static"].bool().unsqueeze(1)
+
+
+def human_gap(record: Mapping[str, Tensor]) -> Tensor:
+    """(B, T) smallest robot-human boundary gap ``|p_h - p_r| - r_h - rho`` at the state after step t; +inf
+    where no human is present."""
+    rel = record["agents"][:, 1:] - record["robot"][:, 1:, None, :]  # (B, T, N, 2)
+    gap = torch.linalg.vector_norm(rel, dim=-1) - record["agent_radius"][:, None, :] - record["robot_radius"][:, None, None]
+    gap = gap.masked_fill(~_humans(record)[:, 1:], float("inf"))
+    if gap.shape[-1] == 0:
+        return gap.new_full(gap.shape[:2], float("inf"))
+    return gap.amin(-1)
+
+
+def pass_sides(record: Mapping[str, Tensor], radius: float = SIDE_RADIUS) -> tuple[Tensor, Tensor]:
+    """Passes of humans and the side of each: (B, T, N) bool ``passed``, (B, T, N) side (+1 / -1 / 0).
+
+    A pass happens at step t (alive, moving) when a human present at states t and t + 1 goes from ahead
+    to abeam-or-behind along the step's heading ``h = v_t / |v_t|``: ``h . (p_h - p_r)`` > 0 at state t
+    and <= 0 at state t + 1, within ``radius`` (centre distance) at state t + 1. Its side is
+    ``sign(h x (p_h - p_r))`` at state t + 1: +1 (human on the robot's left: the robot passes on the right),
+    -1 the opposite, 0 exactly on the heading line.
+    """
+    vel = record["robot_vel"]
+    speed = torch.linalg.vector_norm(vel, dim=-1)
+    moving = record["alive"].bool() & (speed > MOVING_FRACTION * record["v_pref"][:, None])
+    h = (vel / speed.clamp_min(1e-12).unsqueeze(-1)).unsqueeze(-2)  # (B, T, 1, 2)
+    rel_a = record["agents"][:, :-1] - record["robot"][:, :-1, None, :]
+    rel_b = record["agents"][:, 1:] - record["robot"][:, 1:, None, :]
+    ahead_a, ahead_b = (rel_a * h).sum(-1), (rel_b * h).sum(-1)
+    lateral = h[..., 0] * rel_b[..., 1] - h[..., 1] * rel_b[..., 0]
+    humans = _humans(record)
+    near = torch.linalg.vector_norm(rel_b, dim=-1) < radius
+    passed = moving.unsqueeze(-1) & humans[:, :-1] & humans[:, 1:] & (ahead_a > 0) & (ahead_b <= 0) & near
+    return passed, torch.sign(lateral).to(torch.long)
+
+
+def compliance(record: Mapping[str, Tensor], side_radius: float = SIDE_RADIUS) -> dict[str, Tensor]:
+    """(B,) per-episode compliance with the episode's ``preference`` (also returned: ``pref_social_distance``,
+    ``pref_side``, ``pref_speed_fraction``, the episode's draw, for episodes.csv).
+
+    ``distance_compliance``: share of alive steps with a human present whose `human_gap` is at least the
+    preferred social distance; ``distance_shortfall`` (m): mean of ``max(0, d_pref - gap)`` over those
+    steps; ``min_human_gap`` (m): min gap over alive steps (all three NaN without a human);
+    ``speed_ratio``: mean executed speed over moving steps / v_pref; ``speed_error``:
+    ``|speed_ratio - speed_fraction|`` (NaN without a moving step); ``passes`` (int) and
+    ``passes_on_side`` (int, passes on the requested side); ``side_compliance``: their ratio, NaN when no
+    side was requested (0) or no pass happened.
+    """
+    alive = record["alive"].bool()
+    pref = record["preference"].to(record["robot"].dtype)
+    gap = human_gap(record)
+    present = alive & torch.isfinite(gap)
+    d_pref = pref[:, 0:1]
+    speed = torch.linalg.vector_norm(record["robot_vel"], dim=-1)
+    v_pref = record["v_pref"].to(speed.dtype)
+    moving = alive & (speed > MOVING_FRACTION * v_pref[:, None])
+    ratio = _masked_mean(speed, moving) / v_pref
+    passed, side = pass_sides(record, side_radius)
+    wanted = pref[:, 1].round().to(torch.long)
+    n_pass = passed.flatten(1).sum(-1)
+    on_side = (passed & (side == wanted[:, None, None])).flatten(1).sum(-1)
+    share = on_side.to(torch.float64) / n_pass.clamp_min(1).to(torch.float64)
+    pad = gap.new_full((gap.shape[0], 1), float("inf"))  # keeps amin defined for T = 0
+    min_gap = torch.cat((torch.where(present, gap, torch.full_like(gap, float("inf"))), pad), -1).amin(-1)
+    return {
+        "pref_social_distance": pref[:, 0],
+        "pref_side": wanted,
+        "pref_speed_fraction": pref[:, 2],
+        "distance_compliance": _masked_mean((gap >= d_pref).to(gap.dtype), present),
+        "distance_shortfall": _masked_mean((d_pref - gap).clamp_min(0.0), present),
+        "min_human_gap": torch.where(torch.isfinite(min_gap), min_gap, torch.full_like(min_gap, float("nan"))),
+        "speed_ratio": ratio,
+        "speed_error": (ratio - pref[:, 2]).abs(),
+        "passes": n_pass,
+        "passes_on_side": on_side,
+        "side_compliance": torch.where((wanted != 0) & (n_pass > 0), share, torch.full_like(share, float("nan"))),
+    }
