@@ -113,3 +113,37 @@ def test_evaluate_recipe_grid_and_table_p(tmp_path) -> None:
                          timeout=120, env=env)
     assert bad.returncode != 0 and "eval.preferences='grd': allowed: default, grid" in bad.stderr
     assert not (tmp_path / "bad" / "metrics.json").exists()
+
+
+def test_table_i_tests_every_row_at_the_same_preference(tmp_path) -> None:
+    """eval.test_preference: a policy trained (configured) with random preferences is tested at the default one,
+    on the same scenes as every other row; null keeps the env's draw; a bad value names the field."""
+    import csv
+
+    from navidiff.eval.evaluate import evaluate, with_preference
+    from navidiff.eval.report import table_markdown
+
+    base = ["env=tiny", "env.num_humans=3", "eval.episodes=8", "eval.humans=[3]", "eval.bootstrap=20",
+            "eval.render_episodes=[]"]
+    drawn = ["env.preference.social_distance_range=[0.2,0.6]", "env.preference.sides=[-1,0,1]",
+             "env.preference.speed_fraction_range=[0.6,1.0]"]
+    plain, random = make_env_config(base), make_env_config([*base, *drawn])
+    policy = make_policy(make_env_config(["policy=linear"]).policy, to_env_config(plain.env))
+    out = {}
+    for name, cfg in (("plain", plain), ("random", random), ("drawn", make_env_config([*base, *drawn,
+                                                                                         "eval.test_preference=null"]))):
+        res = evaluate(policy, cfg, tmp_path / name, policy_name=name, progress=False)
+        rows = list(csv.DictReader((tmp_path / name / "episodes.csv").open()))
+        out[name] = (res, {(r["pref_social_distance"], r["pref_side"], r["pref_speed_fraction"]) for r in rows})
+    assert out["random"][0]["test_preference"] == [0.25, 0.0, 1.0] and out["drawn"][0]["test_preference"] is None
+    assert out["random"][1] == {("0.25", "0", "1.0")} == out["plain"][1]
+    assert len(out["drawn"][1]) == 8  # each episode its own draw
+    for key in ("success_rate", "path_length", "min_human_gap", "passes"):  # the same scenes and motion
+        assert out["random"][0]["settings"]["3"][key] == out["plain"][0]["settings"]["3"][key], key
+    text = table_markdown([out["plain"][0], out["random"][0]])
+    assert "Every row tested at the same preference: social distance 0.25 m, passing side 0 (none), speed fraction 1" in text
+    assert "different preferences" in table_markdown([out["plain"][0], out["drawn"][0]])
+    for bad, match in (([0.25, 0], "expected"), ([5.0, 0, 1.0], r"\[0, 3\] m"), ([0.25, 2, 1.0], "passing_side 2"),
+                       ([0.25, 0, 0.0], r"\(0, 1\]")):
+        with pytest.raises(ValueError, match=f"eval.test_preference.*{match}|{match}"):
+            with_preference(plain, bad)

@@ -79,6 +79,28 @@ def load_policy(path: str | Path) -> TensorDictModule:
     return obj
 
 
+def with_preference(cfg: DictConfig, preference: Sequence[float], field: str = "eval.test_preference") -> DictConfig:
+    """A copy of ``cfg`` whose env gives every episode ``preference`` = (social_distance m, passing_side -1/0/+1,
+    speed_fraction); a bad value raises naming ``field``. A fixed preference draws nothing from the env's
+    preference generator, so the scenes stay those of the seed."""
+    values = list(preference) if isinstance(preference, (list, tuple)) or OmegaConf.is_list(preference) else None
+    if values is None or len(values) != 3 or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                       for v in values):
+        raise ValueError(f"{field}={preference!r}: expected [social_distance, passing_side, speed_fraction]")
+    d, side, f = (float(v) for v in values)
+    if not 0.0 <= d <= 3.0:
+        raise ValueError(f"{field}: social_distance {d:g} m must be in [0, 3] m")
+    if side not in (-1.0, 0.0, 1.0):
+        raise ValueError(f"{field}: passing_side {side:g} must be -1 (left), 0 (none) or 1 (right)")
+    if not 0.0 < f <= 1.0:
+        raise ValueError(f"{field}: speed_fraction {f:g} must be in (0, 1]")
+    sub = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    sub.env.preference.social_distance_range = [d, d]
+    sub.env.preference.sides = [int(side)]
+    sub.env.preference.speed_fraction_range = [f, f]
+    return sub
+
+
 def evaluate_setting(
     policy: TensorDictModule, cfg: DictConfig, humans: int, episodes: int,
     on_step: Callable[[int], None] | None = None, seed: int | None = None, bootstrap: int | None = None,
@@ -113,6 +135,10 @@ def evaluate(
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    test_pref = cfg.eval.get("test_preference")
+    if test_pref is not None:  # Table I: every policy at the same preference, whatever it was trained with
+        test_pref = [float(v) for v in test_pref]
+        cfg = with_preference(cfg, test_pref)
     if humans is None:
         humans = cfg.eval.humans if cfg.eval.humans is not None else [cfg.env.num_humans]
     humans = [int(h) for h in humans]
@@ -136,6 +162,7 @@ def evaluate(
         "humans": humans,
         "settings": settings,
         "test_seed_base": TEST_SEED_BASE,
+        "test_preference": test_pref,
         **({"tested": tested} if tested else {}),
         "git": git_revision(),
         "torch": torch.__version__,
@@ -194,4 +221,5 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
             w.writerow({k: ("" if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()})
 
 
-__all__ = ["TEST_SEED_BASE", "evaluate", "evaluate_setting", "git_revision", "load_policy", "test_seed", "write_json"]
+__all__ = ["TEST_SEED_BASE", "evaluate", "evaluate_setting", "git_revision", "load_policy", "test_seed", "with_preference",
+           "write_json"]

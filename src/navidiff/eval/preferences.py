@@ -18,7 +18,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict.nn import TensorDictModule
 
-from navidiff.eval.evaluate import TEST_SEED_BASE, evaluate_setting, git_revision, write_json
+from navidiff.eval.evaluate import TEST_SEED_BASE, evaluate_setting, git_revision, with_preference, write_json
 from navidiff.eval.report import over_seeds
 
 __all__ = ["PREFERENCE_MODES", "TABLE_P_COLUMNS", "evaluate_preferences", "grid_points", "merge_points",
@@ -75,15 +75,6 @@ def point_name(distance: float, side: int, fraction: float) -> str:
     return f"d{distance:g}_s{side:+d}_f{fraction:g}".replace("+0", "0")
 
 
-def _point_cfg(cfg: DictConfig, point: Mapping[str, Any]) -> DictConfig:
-    """``cfg`` with every episode's preference fixed at ``point``."""
-    sub = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-    sub.env.preference.social_distance_range = [point["social_distance"]] * 2
-    sub.env.preference.sides = [point["passing_side"]]
-    sub.env.preference.speed_fraction_range = [point["speed_fraction"]] * 2
-    return sub
-
-
 def evaluate_preferences(
     policy: TensorDictModule, cfg: DictConfig, out_dir: str | Path, policy_name: str,
     humans: Sequence[int] | None = None,
@@ -98,7 +89,8 @@ def evaluate_preferences(
     t0 = time.perf_counter()
     rows = []
     for point in points:
-        sub = _point_cfg(cfg, point)
+        sub = with_preference(cfg, (point["social_distance"], point["passing_side"], point["speed_fraction"]),
+                              f"eval.preference_grid point {point['name']}")
         settings = {str(h): evaluate_setting(policy, sub, h, int(cfg.eval.episodes))[0] for h in humans}
         rows.append({**point, "settings": settings})
     result = {

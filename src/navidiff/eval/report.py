@@ -107,6 +107,17 @@ def table_markdown(results: Iterable[dict[str, Any]]) -> str:
     else:
         lines.append(f"SR: success rate in %, SS: social score ({', '.join(versions)}), 95 % intervals "
                      f"(Wilson for SR, bootstrap for SS); {'/'.join(map(str, episodes))} test episodes per setting.")
+    prefs = {json.dumps(r.get("test_preference")) for r in results}
+    if prefs == {"null"}:
+        lines.append("Each episode at its env's own preference draw (eval.test_preference: null).")
+    elif len(prefs) == 1:
+        d, side, f = results[0]["test_preference"]
+        side_txt = {-1: "-1 (left)", 0: "0 (none)", 1: "+1 (right)"}.get(int(side), f"{side:g}")
+        lines.append(f"Every row tested at the same preference: social distance {d:g} m, passing side {side_txt}, "
+                     f"speed fraction {f:g} (eval.test_preference; NaviDIFF trains with per-episode preferences).")
+    else:
+        shown = ", ".join(f"{r['policy']}: {r.get('test_preference')}" for r in results)
+        lines.append(f"**The rows were tested at different preferences** ({shown}): not identical conditions.")
     if any(r["budgets"] for r in results):
         lines += ["", *budget_markdown(results)]
     return "\n".join(lines) + "\n"
