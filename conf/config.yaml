@@ -22,6 +22,10 @@ threads: 1  # torch intra-op threads (torch.set_num_threads); 1 is fastest for s
 history: 6  # frames T kept by HistoryTransform under ("hist", key); 0 disables the history window
 demo_episodes: 16  # episodes (parallel envs) rolled out by recipes/demo.py
 checkpoint: null  # evaluate a saved policy (torch.save of a TensorDictModule) instead of `policy`
+command: null  # a language command for recipes/navigate.py, e.g. "go to the kitchen and keep one metre from people"
+navigate:  # recipes/navigate.py: the command run on test scenes (docs/language.md)
+  episodes: 100  # test episodes (env.num_humans humans) run with the command's goal and preference
+  gif: true  # also write an animated GIF of the first episode
 eval:  # the evaluation protocol (navidiff.eval.evaluate; design.md section 5)
   episodes: 500  # test episodes per setting, all batched in one env seeded from the test stream
   humans: [5, 10, 15]  # human counts of the settings (Table I columns)

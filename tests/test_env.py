@@ -208,3 +208,18 @@ def test_bad_preference_ranges_name_the_field(field: str, value: object, needle:
     cfg = tiny(preference=PreferenceConfig(**{field: value}))
     with pytest.raises(ValueError, match=re.escape(needle)):
         cfg.validate()
+
+
+def test_fixed_robot_goal_replaces_the_scenarios_goal_and_turns_the_heading() -> None:
+    from navidiff.envs import make_env, make_env_config
+
+    free = make_env(make_env_config(["env=tiny"]), batch_size=6, transforms=False).reset()
+    fixed = make_env(make_env_config(["env=tiny", "env.robot.goal=[-2.0,1.5]"]), batch_size=6, transforms=False).reset()
+    r, f = free["robot_state"], fixed["robot_state"]
+    torch.testing.assert_close(f[:, :2], r[:, :2])  # the same starts (and crowd): only the goal differs
+    torch.testing.assert_close(fixed["agents"], free["agents"])
+    torch.testing.assert_close(f[:, 5:7], torch.tensor([[-2.0, 1.5]]).expand(6, 2))
+    d = f[:, 5:7] - f[:, :2]
+    torch.testing.assert_close(f[:, 8], torch.atan2(d[:, 1], d[:, 0]))
+    with pytest.raises(ValueError, match=r"env.robot.goal=.*two finite numbers"):
+        make_env(make_env_config(["env=tiny", "env.robot.goal=[1.0,nan]"]), transforms=False)

@@ -38,6 +38,7 @@ robot:  # CrowdNav [robot]
   kinematics: holonomic  # CrowdNav policy.config default kinematics
   max_angular_speed: 3.141592653589793  # rad/s, unicycle only
   visible: false  # CrowdNav [robot] visible
+  goal: null  # [x, y] m: one fixed goal for every episode (navidiff; null: CrowdNav's antipode of the start)
 replay:  # recorded-crowd replay, used only with human_policy=replay (docs/replay.md); CrowdNav has none
   scene: zara1  # envs/replay/<scene>.yaml: eth | hotel | univ | zara1 | zara2
   data_dir: ../shared/data/ethucy  # ETH/UCY folder; a relative path resolves against the repo root, not the CWD

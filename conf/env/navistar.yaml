@@ -36,6 +36,7 @@ robot:  # the controlled robot
   kinematics: holonomic  # holonomic: action (vx, vy); unicycle: action (v, omega)
   max_angular_speed: 3.141592653589793  # rad/s, |omega| bound, unicycle only
   visible: false  # true: humans see and avoid the robot
+  goal: null  # [x, y] m, world frame: one fixed goal for every episode (recipes/navigate.py sets a command's place; humans are not placed around it); null: the scenario's antipode of the start
 replay:  # recorded-crowd replay, used only with human_policy=replay (conf/env/replay_*.yaml, docs/replay.md)
   scene: zara1  # envs/replay/<scene>.yaml: eth | hotel | univ | zara1 | zara2
   data_dir: ../shared/data/ethucy  # ETH/UCY folder; a relative path resolves against the repo root, not the CWD

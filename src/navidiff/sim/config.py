@@ -43,6 +43,7 @@ class RobotConfig:
     kinematics: str = "holonomic"  # holonomic: (vx, vy) norm-clipped to v_pref; unicycle: (v, omega)
     max_angular_speed: float = math.pi  # rad/s, unicycle only
     visible: bool = False  # humans react to the robot when True
+    goal: tuple[float, float] | None = None  # m, world frame: a fixed robot goal for every episode (None: the scenario's)
 
 
 @dataclass
@@ -147,7 +148,7 @@ def _build(cls: type, d: dict, prefix: str) -> Any:
             value = _build(sub[key], dict(value), prefix=f"{prefix}.{key}")
         elif key.endswith("_range") and isinstance(value, (list, tuple)):
             value = tuple(float(v) for v in value)
-        elif key == "sides" and isinstance(value, (list, tuple)):
+        elif key in ("sides", "goal") and isinstance(value, (list, tuple)):
             value = tuple(value)
         kwargs[key] = value
     return cls(**kwargs)

@@ -137,11 +137,16 @@ class CrowdSim:
         pos = scene.pos.to(**f)
         if pos.shape[1] != self.num_agents:
             raise ValueError(f"sample_scene returned {pos.shape[1]} agents, expected env.num_agents={self.num_agents}")
+        robot_goal, robot_theta = scene.robot_goal.to(**f), scene.robot_theta.to(**f)
+        if robot.goal is not None:  # a fixed goal (a language command's place): the start stays the scene's
+            robot_goal = torch.tensor(robot.goal, **f).expand(k, 2).clone()
+            heading = robot_goal - scene.robot_pos.to(**f)
+            robot_theta = torch.atan2(heading[:, 1], heading[:, 0])
         return CrowdState(
             robot_pos=scene.robot_pos.to(**f),
             robot_vel=torch.zeros(k, 2, **f),
-            robot_goal=scene.robot_goal.to(**f),
-            robot_theta=scene.robot_theta.to(**f),
+            robot_goal=robot_goal,
+            robot_theta=robot_theta,
             robot_radius=torch.full((k,), robot.radius, **f),
             robot_v_pref=torch.full((k,), robot.v_pref, **f),
             pos=pos,

@@ -238,6 +238,11 @@ def validate_env_config(cfg: EnvConfig) -> None:
     c.positive("robot.v_pref", r.v_pref)
     c.positive("robot.max_angular_speed", r.max_angular_speed)
     c.boolean("robot.visible", r.visible)
+    if r.goal is not None:
+        g = r.goal
+        if (not isinstance(g, (tuple, list)) or len(g) != 2
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in g)):
+            c.fail("robot.goal", g, "must be null or two finite numbers [x, y] (m, world frame)")
 
     w = cfg.reward
     c.number("reward.success_reward", w.success_reward)
