@@ -1,7 +1,7 @@
 # @package _global_
 # NaviSTAR baseline: spatial-temporal transformer encoder + TanhNormal Gaussian head + PPO, 10 ORCA humans, robot
 # invisible (env=navistar, reward=navistar). CPU-sized: a small encoder, the critic on the actor's encoder, 64 envs x 25 steps,
-# lr 1e-3 annealed over 200k frames (docs/training.md); NaviSTAR's own sizes and PPO values are one override away (model.encoder.d_model=128 ...
+# lr 1e-3 annealed over 400k frames (docs/training.md); NaviSTAR's own sizes and PPO values are one override away (model.encoder.d_model=128 ...
 # algo.num_envs=50 algo.rollout_steps=50 algo.lr=4e-5 algo.total_frames=20000000).
 #   python recipes/train.py experiment=navistar
 defaults:  # groups of this experiment (applied after conf/config.yaml's defaults)
@@ -24,7 +24,7 @@ model:  # the star encoder at its CPU-sized defaults (conf/model/encoder/star.ya
 algo:  # batch and budget (the PPO loss values stay NaviSTAR's: clip 0.2, 5 epochs, 2 minibatches, GAE 0.99 / 0.95)
   num_envs: 64  # NaviSTAR: 50 processes; 64 x 25 = 1600 frames per iteration (NaviSTAR: 2500); 64 envs step at ~1.5-2x the frames/s of 32 (docs/training.md § Speed)
   rollout_steps: 25  # NaviSTAR num_steps 50; the same 1600 frames and 800-frame minibatches as 32 x 50, GAE bootstrapped after 25 steps
-  total_frames: 200000  # 125 iterations, ~6 min on one thread (NaviSTAR: 20e6 steps); where the curves flatten: docs/training.md § Learning curves
+  total_frames: 400000  # 250 iterations, ~9 min on one thread (NaviSTAR: 20e6 steps); 5 of 5 seeds >= 95 % at 10 humans, docs/training.md § Learning curves
   lr: 1.0e-3  # NaviSTAR's 4e-5 needs millions of frames; 1e-3 learns in ~100 iterations here
   anneal_lr: true  # linear decay to 0 over total_frames: kept constant, 1e-3 peaks at 80-160k frames and then degrades (docs/training.md § Learning curves)
 train:  # loop cadence

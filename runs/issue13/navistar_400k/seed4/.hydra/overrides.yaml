@@ -1,0 +1,7 @@
+- experiment=navistar
+- seed=4
+- algo.total_frames=400000
+- experiment_name=navistar_400k
+- output_dir=runs/issue13
+- train.progress=false
+- threads=1

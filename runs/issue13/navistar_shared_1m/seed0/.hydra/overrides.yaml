@@ -1,0 +1,9 @@
+- experiment=navistar
+- seed=0
+- model.critic.share_encoder=true
+- model.actor.max_scale=null
+- algo.total_frames=1000000
+- experiment_name=navistar_shared_1m
+- output_dir=runs/issue13
+- train.progress=false
+- threads=1
