@@ -121,8 +121,13 @@ def main(argv: list[str] | None = None) -> None:
             if self.odom is not None and self.goal is not None:
                 px, py, vx, vy, yaw = self.odom
                 if math.hypot(self.goal[0] - px, self.goal[1] - py) > args.goal_tolerance:
-                    a, b = planner.act({"px": px, "py": py, "vx": vx, "vy": vy, "theta": yaw}, self.people,
-                                       self.goal, ids=self.ids)  # preference: the last command's
+                    try:
+                        a, b = planner.act({"px": px, "py": py, "vx": vx, "vy": vy, "theta": yaw}, self.people,
+                                           self.goal, ids=self.ids)  # preference: the last command's
+                    except ValueError as e:  # e.g. a non-finite detection: stop rather than publish NaN
+                        self.get_logger().error(f"planner refused this step, publishing zero velocity: {e}")
+                        self.pub.publish(cmd)
+                        return
                     if planner.settings.kinematics == "unicycle":
                         cmd.linear.x, cmd.angular.z = a, b
                     else:  # world-frame (vx, vy) -> the robot frame of cmd_vel

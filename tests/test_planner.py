@@ -224,6 +224,21 @@ def test_bad_inputs_fail_with_the_field(gaussian, tmp_path) -> None:
         planner.act([0.0, 0.0], None, goal=(1.0, 0.0))
     with pytest.raises(FileNotFoundError, match="nothing.pt"):
         Planner.from_checkpoint(tmp_path / "nothing.pt")
+    # nothing non-finite or out of range reaches the policy (it would command NaN)
+    ok = dict(robot_state=[0.0, 0.0, 0.0, 0.0], detections=[[1.0, 0.5]], goal=(3.0, 0.0))
+    for field, value, match in (
+            ("detections", [[np.nan, 0.5]], r"detections: non-finite value nan at index \(0, 0\)"),
+            ("robot_state", [0.0, np.inf, 0.0, 0.0], "robot_state: non-finite value inf"),
+            ("goal", (np.nan, 0.0), "goal: non-finite value nan"),
+            ("goal", (1.0,), r"goal: expected \(gx, gy\)"),
+            ("preferences", [1.0], "preferences: .1.0. has 1 values; expected 3"),
+            ("preferences", [50.0, 7.0, -3.0], r"social_distance 50 m is outside \[0, 3\] m"),
+            ("preferences", [0.5, 7.0, 1.0], "passing_side 7 must be -1"),
+            ("preferences", [0.5, 0.0, -3.0], r"speed_fraction -3 must be in \(0, 1\]"),
+            ("static", [[1.0, np.nan]], "static: non-finite")):
+        with pytest.raises(ValueError, match=match):
+            planner.act(**{**ok, field: value})
+    assert np.isfinite(planner.act(**ok, preferences=[0.5, -1, 0.8])).all()
 
 
 def test_ros2_node_help_runs_without_rclpy() -> None:

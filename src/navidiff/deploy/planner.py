@@ -197,7 +197,34 @@ def _rows(x: Any, widths: Sequence[int], name: str) -> np.ndarray:
     a = a.reshape(0, widths[0]) if a.size == 0 else a
     if a.ndim != 2 or a.shape[1] not in widths:
         raise ValueError(f"{name}: expected shape (P, {' | '.join(map(str, widths))}), got {a.shape}")
+    _finite(name, a)
     return a
+
+
+def _finite(name: str, a: np.ndarray) -> None:
+    """NaN / inf never reach the policy (it would command NaN): the field and the first bad entry are named."""
+    bad = ~np.isfinite(a)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(f"{name}: non-finite value {float(a[idx])} at index {idx}; every entry must be a finite number")
+
+
+def check_preference(values: Sequence[float], name: str = "preferences") -> tuple[float, float, float]:
+    """``(social_distance m in [0, 3], passing_side -1 / 0 / +1, speed_fraction in (0, 1])``, else a ValueError
+    naming the field, the value and what is allowed."""
+    a = np.asarray(values, dtype=np.float64).reshape(-1)
+    if a.size != 3:
+        raise ValueError(f"{name}: {list(values)!r} has {a.size} values; expected 3: (social_distance m, "
+                         "passing_side -1/0/+1, speed_fraction)")
+    _finite(name, a)
+    d, side, f = (float(v) for v in a)
+    if not 0.0 <= d <= 3.0:
+        raise ValueError(f"{name}: social_distance {d:g} m is outside [0, 3] m")
+    if side not in (-1.0, 0.0, 1.0):
+        raise ValueError(f"{name}: passing_side {side:g} must be -1 (left), 0 (none) or 1 (right)")
+    if not 0.0 < f <= 1.0:
+        raise ValueError(f"{name}: speed_fraction {f:g} must be in (0, 1] (a fraction of v_pref)")
+    return d, side, f
 
 
 class Planner:
@@ -352,7 +379,7 @@ class Planner:
         seen = slots >= 0
         agents[slots[seen]], mask[slots[seen]] = rows[seen], True
         is_static[slots[seen]] = np.arange(len(rows))[seen] >= len(people)
-        pref = self.preference if preferences is None else tuple(float(v) for v in preferences)
+        pref = self.preference if preferences is None else check_preference(preferences)
         obs = {keys.ROBOT_STATE: torch.tensor(robot, dtype=torch.float32).unsqueeze(0),
                keys.AGENTS: torch.tensor(agents, dtype=torch.float32).unsqueeze(0),
                keys.AGENT_MASK: torch.from_numpy(mask).unsqueeze(0),
@@ -383,8 +410,13 @@ class Planner:
             if st.kinematics == "unicycle":
                 raise ValueError("robot_state: a unicycle robot needs its heading theta")
             theta = 0.0  # a holonomic policy does not observe the heading
-        gx, gy = (float(v) for v in goal)
-        return np.array([px, py, vx, vy, radius, gx, gy, v_pref, theta], dtype=np.float64)
+        g = np.asarray(goal, dtype=np.float64).reshape(-1)
+        if g.size != 2:
+            raise ValueError(f"goal: expected (gx, gy), got {g.size} values")
+        _finite("goal", g)
+        state_row = np.array([px, py, vx, vy, radius, v_pref, theta], dtype=np.float64)
+        _finite("robot_state", state_row)
+        return np.array([px, py, vx, vy, radius, g[0], g[1], v_pref, theta], dtype=np.float64)
 
     def _run(self, obs: dict[str, Tensor]) -> Tensor:
         if self._obs is None:
