@@ -37,6 +37,7 @@ from navidiff.deploy.export import ExportedPolicy, export_policy, load_exported,
 from navidiff.deploy.policy import DeployPolicy, ObservationHistory, make_deploy_policy
 from navidiff.envs.action_frame import robot_to_world
 from navidiff.sim.config import EnvConfig
+from navidiff.sim.validate import check_preference
 from navidiff.sim.kinematics import holonomic
 
 __all__ = ["NearestNeighbourTracker", "Planner", "PlannerSettings", "SlotAssigner", "reads_preference"]
@@ -207,24 +208,6 @@ def _finite(name: str, a: np.ndarray) -> None:
     if bad.any():
         idx = tuple(int(i) for i in np.argwhere(bad)[0])
         raise ValueError(f"{name}: non-finite value {float(a[idx])} at index {idx}; every entry must be a finite number")
-
-
-def check_preference(values: Sequence[float], name: str = "preferences") -> tuple[float, float, float]:
-    """``(social_distance m in [0, 3], passing_side -1 / 0 / +1, speed_fraction in (0, 1])``, else a ValueError
-    naming the field, the value and what is allowed."""
-    a = np.asarray(values, dtype=np.float64).reshape(-1)
-    if a.size != 3:
-        raise ValueError(f"{name}: {list(values)!r} has {a.size} values; expected 3: (social_distance m, "
-                         "passing_side -1/0/+1, speed_fraction)")
-    _finite(name, a)
-    d, side, f = (float(v) for v in a)
-    if not 0.0 <= d <= 3.0:
-        raise ValueError(f"{name}: social_distance {d:g} m is outside [0, 3] m")
-    if side not in (-1.0, 0.0, 1.0):
-        raise ValueError(f"{name}: passing_side {side:g} must be -1 (left), 0 (none) or 1 (right)")
-    if not 0.0 < f <= 1.0:
-        raise ValueError(f"{name}: speed_fraction {f:g} must be in (0, 1] (a fraction of v_pref)")
-    return d, side, f
 
 
 class Planner:

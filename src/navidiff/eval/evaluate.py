@@ -35,6 +35,7 @@ from tqdm import tqdm
 
 from navidiff import keys
 from navidiff.envs.factory import make_env
+from navidiff.sim.validate import check_preference
 from navidiff.eval.metrics import SOCIAL_SCORE_VERSION, per_episode, summarize
 from navidiff.eval.render import animate_episode, bar_chart, plot_episode
 from navidiff.eval.report import table_markdown
@@ -83,17 +84,9 @@ def with_preference(cfg: DictConfig, preference: Sequence[float], field: str = "
     """A copy of ``cfg`` whose env gives every episode ``preference`` = (social_distance m, passing_side -1/0/+1,
     speed_fraction); a bad value raises naming ``field``. A fixed preference draws nothing from the env's
     preference generator, so the scenes stay those of the seed."""
-    values = list(preference) if isinstance(preference, (list, tuple)) or OmegaConf.is_list(preference) else None
-    if values is None or len(values) != 3 or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                                       for v in values):
+    if isinstance(preference, bool) or not (isinstance(preference, (list, tuple)) or OmegaConf.is_list(preference)):
         raise ValueError(f"{field}={preference!r}: expected [social_distance, passing_side, speed_fraction]")
-    d, side, f = (float(v) for v in values)
-    if not 0.0 <= d <= 3.0:
-        raise ValueError(f"{field}: social_distance {d:g} m must be in [0, 3] m")
-    if side not in (-1.0, 0.0, 1.0):
-        raise ValueError(f"{field}: passing_side {side:g} must be -1 (left), 0 (none) or 1 (right)")
-    if not 0.0 < f <= 1.0:
-        raise ValueError(f"{field}: speed_fraction {f:g} must be in (0, 1]")
+    d, side, f = check_preference(list(preference), field)
     sub = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
     sub.env.preference.social_distance_range = [d, d]
     sub.env.preference.sides = [int(side)]

@@ -259,3 +259,26 @@ def validate_env_config(cfg: EnvConfig) -> None:
     if c.errors:
         raise ValueError("\n".join(c.errors) if len(c.errors) == 1 else
                          "invalid env config:\n  " + "\n  ".join(c.errors))
+
+
+def check_preference(values: Any, name: str = "preferences") -> tuple[float, float, float]:
+    """``(social_distance m in [0, 3], passing_side -1 / 0 / +1, speed_fraction in (0, 1])`` as floats, else a
+    ValueError naming ``name``, the value and what is allowed (the Planner's ``preferences``,
+    ``eval.test_preference``, a Table P grid point)."""
+    try:
+        items = [float(x) for x in values]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}={values!r}: expected [social_distance, passing_side, speed_fraction]") from None
+    if len(items) != 3:
+        raise ValueError(f"{name}: {list(values)!r} has {len(items)} values; expected 3: (social_distance m, "
+                         "passing_side -1/0/+1, speed_fraction)")
+    d, side, f = items
+    if not all(math.isfinite(x) for x in items):
+        raise ValueError(f"{name}: {items!r} has a non-finite value; every entry must be a finite number")
+    if not 0.0 <= d <= 3.0:
+        raise ValueError(f"{name}: social_distance {d:g} m is outside [0, 3] m")
+    if side not in (-1.0, 0.0, 1.0):
+        raise ValueError(f"{name}: passing_side {side:g} must be -1 (left), 0 (none) or 1 (right)")
+    if not 0.0 < f <= 1.0:
+        raise ValueError(f"{name}: speed_fraction {f:g} must be in (0, 1] (a fraction of v_pref)")
+    return d, side, f
