@@ -1,0 +1,13 @@
+- experiment=navidiff
+- algo=ppo
+- pretrain=null
+- algo.num_envs=64
+- algo.rollout_steps=25
+- algo.total_frames=1000000
+- algo.lr=1e-3
+- algo.anneal_lr=true
+- experiment_name=navidiff_ppo_1m
+- output_dir=runs/issue13
+- train.progress=false
+- threads=1
+- seed=0
