@@ -18,16 +18,14 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
-from typing import Any
 
 import hydra
-import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from navidiff.deploy.planner import PlannerSettings, reads_preference
+from navidiff.deploy.planner import PlannerSettings, command_warnings, reads_preference
 from navidiff.envs.factory import apply_threads, to_env_config
-from navidiff.eval.evaluate import evaluate_setting, load_policy, with_preference, write_json
+from navidiff.eval.evaluate import evaluate_setting, load_policy_and_config, with_preference, write_json
 from navidiff.eval.render import animate_episode, plot_episode
 from navidiff.language import make_parser
 from navidiff.policies.factory import make_policy
@@ -36,11 +34,6 @@ CONF = str(Path(__file__).resolve().parents[1] / "conf")
 SHOWN = (("success_rate", "success", 100.0, "%"), ("min_human_gap", "mean min gap to people", 1.0, "m"),
          ("distance_compliance", "steps at or beyond the asked distance", 100.0, "%"),
          ("speed_ratio", "speed / v_pref", 1.0, ""), ("side_compliance_pooled", "passes on the asked side", 100.0, "%"))
-
-
-def _trained_config(path: str) -> Any:
-    obj = torch.load(path, map_location="cpu", weights_only=False)
-    return obj.get("config") if isinstance(obj, dict) else None
 
 
 @hydra.main(version_base=None, config_path=CONF, config_name="config")
@@ -55,19 +48,14 @@ def main(cfg: DictConfig) -> None:
     env_cfg = to_env_config(cfg.env).validate()
     trained = None
     if cfg.checkpoint:
-        policy, name, trained = load_policy(cfg.checkpoint), Path(cfg.checkpoint).stem, _trained_config(cfg.checkpoint)
+        (policy, trained), name = load_policy_and_config(cfg.checkpoint), Path(cfg.checkpoint).stem
     else:
         policy, name = make_policy(cfg.policy, env_cfg), str(cfg.policy.name)
     pr = env_cfg.preference
     preference = command.to_preference([pr.social_distance_range[0], float(pr.sides[0]), pr.speed_fraction_range[0]])
-    mentioned = any(v is not None for v in (command.social_distance, command.passing_side, command.speed_fraction))
-    if mentioned and not reads_preference(policy):
-        warnings.warn(f"policy {name!r} does not read the preference: only the goal of {command.text!r} changes "
-                      "what it does", UserWarning, stacklevel=1)
-    if mentioned and trained is not None:
-        outside = PlannerSettings.from_config(trained).outside_training(preference)
-        if outside:
-            warnings.warn("outside what the policy was trained on: " + "; ".join(outside), UserWarning, stacklevel=1)
+    settings = None if trained is None else PlannerSettings.from_config(trained)
+    for reason in command_warnings(policy, settings, command, preference):
+        warnings.warn(f"policy {name!r}: {reason}", UserWarning, stacklevel=1)
     run = with_preference(cfg, preference, "the command's preference")
     if command.goal is not None:
         run.env.robot.goal = [float(command.goal[0]), float(command.goal[1])]

@@ -40,7 +40,7 @@ from navidiff.sim.config import EnvConfig
 from navidiff.sim.validate import check_preference
 from navidiff.sim.kinematics import holonomic
 
-__all__ = ["NearestNeighbourTracker", "Planner", "PlannerSettings", "SlotAssigner", "reads_preference"]
+__all__ = ["NearestNeighbourTracker", "Planner", "PlannerSettings", "SlotAssigner", "command_warnings", "reads_preference"]
 
 
 @dataclass(frozen=True)
@@ -98,6 +98,23 @@ def reads_preference(policy: Any) -> bool | None:
 
     return any(keys.PREFERENCE in getattr(m, "in_keys", ()) for m in policy.modules()
                if isinstance(m, TensorDictModuleBase))
+
+
+def command_warnings(policy: Any, settings: PlannerSettings | None, command: Any,
+                     preference: Sequence[float]) -> list[str]:
+    """Why a command's preference will not be followed as asked (none when it mentions no preference): the
+    policy does not read ``preference`` (`reads_preference`), or a value lies outside ``settings``' training
+    ranges (`PlannerSettings.outside_training`; ``settings`` None: unknown)."""
+    if all(v is None for v in (command.social_distance, command.passing_side, command.speed_fraction)):
+        return []
+    out = []
+    if reads_preference(policy) is False:
+        out.append(f"this policy does not read the preference: {command.text!r} sets only its goal "
+                   "(a NaviDIFF policy follows distance, side and speed)")
+    outside = [] if settings is None else settings.outside_training(preference)
+    if outside:
+        out.append("outside what the policy was trained on: " + "; ".join(outside))
+    return out
 
 
 class NearestNeighbourTracker:
@@ -312,14 +329,8 @@ class Planner:
         if not isinstance(command, Command):
             raise TypeError(f"Planner.command: a Command or its text, got {type(command).__name__}")
         pref = tuple(command.to_preference(self.settings.preference))
-        mentioned = any(v is not None for v in (command.social_distance, command.passing_side, command.speed_fraction))
-        if mentioned and reads_preference(self.policy) is False:
-            warnings.warn(f"Planner.command: this policy does not read the preference; {command.text!r} sets "
-                          "only its goal (a NaviDIFF policy follows distance, side and speed)", UserWarning, stacklevel=2)
-        outside = self.settings.outside_training(pref)
-        if mentioned and outside:
-            warnings.warn("Planner.command: outside what the policy was trained on: " + "; ".join(outside),
-                          UserWarning, stacklevel=2)
+        for reason in command_warnings(self.policy, self.settings, command, pref):
+            warnings.warn(f"Planner.command: {reason}", UserWarning, stacklevel=2)
         if command.goal is not None:
             self.goal = (float(command.goal[0]), float(command.goal[1]))
         self.preference = pref

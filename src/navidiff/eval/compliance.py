@@ -13,16 +13,12 @@ from typing import Mapping
 import torch
 from torch import Tensor
 
+from navidiff.eval.metrics import masked_mean
+
 __all__ = ["MOVING_FRACTION", "SIDE_RADIUS", "compliance", "human_gap", "pass_sides"]
 
 MOVING_FRACTION = 0.05  # a step is "moving" when the executed speed exceeds this fraction of v_pref
 SIDE_RADIUS = 1.5  # m, centre distance within which a human crossing abeam counts as passed (the teachers' side_radius)
-
-
-def _masked_mean(values: Tensor, mask: Tensor) -> Tensor:
-    count = mask.sum(-1)
-    total = torch.where(mask, values, torch.zeros_like(values)).sum(-1)
-    return torch.where(count > 0, total / count.clamp_min(1), torch.full_like(total, float("nan")))
 
 
 def _humans(record: Mapping[str, Tensor]) -> Tensor:
@@ -84,7 +80,7 @@ def compliance(record: Mapping[str, Tensor], side_radius: float = SIDE_RADIUS) -
     speed = torch.linalg.vector_norm(record["robot_vel"], dim=-1)
     v_pref = record["v_pref"].to(speed.dtype)
     moving = alive & (speed > MOVING_FRACTION * v_pref[:, None])
-    ratio = _masked_mean(speed, moving) / v_pref
+    ratio = masked_mean(speed, moving) / v_pref
     passed, side = pass_sides(record, side_radius)
     wanted = pref[:, 1].round().to(torch.long)
     n_pass = passed.flatten(1).sum(-1)
@@ -96,8 +92,8 @@ def compliance(record: Mapping[str, Tensor], side_radius: float = SIDE_RADIUS) -
         "pref_social_distance": pref[:, 0],
         "pref_side": wanted,
         "pref_speed_fraction": pref[:, 2],
-        "distance_compliance": _masked_mean((gap >= d_pref).to(gap.dtype), present),
-        "distance_shortfall": _masked_mean((d_pref - gap).clamp_min(0.0), present),
+        "distance_compliance": masked_mean((gap >= d_pref).to(gap.dtype), present),
+        "distance_shortfall": masked_mean((d_pref - gap).clamp_min(0.0), present),
         "min_human_gap": torch.where(torch.isfinite(min_gap), min_gap, torch.full_like(min_gap, float("nan"))),
         "speed_ratio": ratio,
         "speed_error": (ratio - pref[:, 2]).abs(),

@@ -35,11 +35,11 @@ from tqdm import tqdm
 
 from navidiff import keys
 from navidiff.envs.factory import make_env
-from navidiff.sim.validate import check_preference
 from navidiff.eval.metrics import SOCIAL_SCORE_VERSION, per_episode, summarize
 from navidiff.eval.render import animate_episode, bar_chart, plot_episode
 from navidiff.eval.report import table_markdown
 from navidiff.eval.rollout import rollout_events
+from navidiff.sim.validate import check_preference
 
 TEST_SEED_BASE = 2_000_000_000  # test stream; training and validation seeds stay far below it
 REPO_ROOT = Path(__file__).resolve().parents[3]
@@ -68,25 +68,29 @@ def load_policy(path: str | Path) -> TensorDictModule:
     Raises ``FileNotFoundError`` naming the path when it is missing, ``TypeError`` when the file
     holds no TensorDictModule. (Training checkpoints add their own format on top of this.)
     """
+    return load_policy_and_config(path)[0]
+
+
+def load_policy_and_config(path: str | Path) -> tuple[TensorDictModule, dict[str, Any] | None]:
+    """`load_policy`'s module and the config stored beside it (a run's ``policy.pt`` holds ``"config"``), or None."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"checkpoint={str(path)!r}: no such file")
     obj = torch.load(path, map_location="cpu", weights_only=False)
+    config = obj.get("config") if isinstance(obj, dict) else None
     if isinstance(obj, dict) and "policy" in obj:
         obj = obj["policy"]
     if not isinstance(obj, TensorDictModule):
         raise TypeError(f"checkpoint={str(path)!r}: holds {type(obj).__name__}, expected a TensorDictModule "
                         "or a dict with one under 'policy'")
-    return obj
+    return obj, config
 
 
 def with_preference(cfg: DictConfig, preference: Sequence[float], field: str = "eval.test_preference") -> DictConfig:
     """A copy of ``cfg`` whose env gives every episode ``preference`` = (social_distance m, passing_side -1/0/+1,
     speed_fraction); a bad value raises naming ``field``. A fixed preference draws nothing from the env's
     preference generator, so the scenes stay those of the seed."""
-    if isinstance(preference, bool) or not (isinstance(preference, (list, tuple)) or OmegaConf.is_list(preference)):
-        raise ValueError(f"{field}={preference!r}: expected [social_distance, passing_side, speed_fraction]")
-    d, side, f = check_preference(list(preference), field)
+    d, side, f = check_preference(preference, field)
     sub = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
     sub.env.preference.social_distance_range = [d, d]
     sub.env.preference.sides = [int(side)]
@@ -130,7 +134,7 @@ def evaluate(
     out.mkdir(parents=True, exist_ok=True)
     test_pref = cfg.eval.get("test_preference")
     if test_pref is not None:  # Table I: every policy at the same preference, whatever it was trained with
-        test_pref = [float(v) for v in test_pref]
+        test_pref = list(check_preference(test_pref, "eval.test_preference"))  # floats, for metrics.json
         cfg = with_preference(cfg, test_pref)
     if humans is None:
         humans = cfg.eval.humans if cfg.eval.humans is not None else [cfg.env.num_humans]
@@ -214,5 +218,5 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
             w.writerow({k: ("" if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()})
 
 
-__all__ = ["TEST_SEED_BASE", "evaluate", "evaluate_setting", "git_revision", "load_policy", "test_seed", "with_preference",
-           "write_json"]
+__all__ = ["TEST_SEED_BASE", "evaluate", "evaluate_setting", "git_revision", "load_policy", "load_policy_and_config",
+           "test_seed", "with_preference", "write_json"]

@@ -18,7 +18,6 @@ import torch
 from torch import Tensor
 
 from navidiff import keys
-from navidiff.eval.compliance import compliance
 
 SOCIAL_SCORE_VERSION = "navidiff-ss-v1"
 Z_95 = 1.959964  # standard-normal quantile of 0.975
@@ -28,7 +27,7 @@ GAMMA = 0.99  # design.md §5
 Record = Mapping[str, "Tensor | float"]
 
 
-def _masked_mean(values: Tensor, mask: Tensor, dim: int = -1) -> Tensor:
+def masked_mean(values: Tensor, mask: Tensor, dim: int = -1) -> Tensor:
     """Mean of ``values`` where ``mask`` along ``dim``; NaN where the mask is empty."""
     count = mask.sum(dim)
     total = torch.where(mask, values, torch.zeros_like(values)).sum(dim)
@@ -98,7 +97,7 @@ def mean_jerk(robot_vel: Tensor, alive: Tensor, dt: float) -> Tensor:
         return torch.full(robot_vel.shape[:1], float("nan"), dtype=robot_vel.dtype, device=robot_vel.device)
     d2 = robot_vel[:, 2:] - 2.0 * robot_vel[:, 1:-1] + robot_vel[:, :-2]
     ok = alive[:, 2:] & alive[:, 1:-1] & alive[:, :-2]
-    return _masked_mean(torch.linalg.vector_norm(d2, dim=-1) / dt**2, ok)
+    return masked_mean(torch.linalg.vector_norm(d2, dim=-1) / dt**2, ok)
 
 
 def social_score(success: Tensor, discomfort_frequency: Tensor, length: Tensor, optimal: Tensor) -> Tensor:
@@ -148,7 +147,12 @@ def per_episode(record: Record, *, discomfort_dist: float = DISCOMFORT_DIST, gam
     sep = torch.cat((torch.where(alive, d, torch.full_like(d, math.inf)), d.new_full((d.shape[0], 1), math.inf)), -1)
     sep = sep.amin(-1)
     nav_time = steps.to(length.dtype) * dt
-    extra = compliance(record) if "preference" in record else {}
+    if "preference" in record:
+        from navidiff.eval.compliance import compliance  # built on this module's primitives (masked_mean)
+
+        extra = compliance(record)
+    else:
+        extra = {}
     return {
         "success": success,
         "collision": event == keys.EVENT_COLLISION,
@@ -159,7 +163,7 @@ def per_episode(record: Record, *, discomfort_dist: float = DISCOMFORT_DIST, gam
         "optimal_length": optimal,
         "discomfort_steps": disc_steps,
         "discomfort_frequency": freq,
-        "d_min_discomfort": _masked_mean(d, disc),
+        "d_min_discomfort": masked_mean(d, disc),
         "min_separation": torch.where(torch.isfinite(sep), sep, torch.full_like(sep, float("nan"))),
         "discounted_return": discounted_return(record["reward"], alive, record["v_pref"], dt, gamma),
         "jerk": mean_jerk(record["robot_vel"], alive, dt),

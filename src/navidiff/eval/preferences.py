@@ -19,7 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict.nn import TensorDictModule
 
 from navidiff.eval.evaluate import TEST_SEED_BASE, evaluate_setting, git_revision, with_preference, write_json
-from navidiff.eval.report import over_seeds
+from navidiff.eval.report import merge_seeds
 
 __all__ = ["PREFERENCE_MODES", "TABLE_P_COLUMNS", "evaluate_preferences", "grid_points", "merge_points",
            "plot_table_p", "point_name", "table_p_markdown"]
@@ -116,7 +116,7 @@ def _cell(summary: Mapping[str, Any] | None, key: str, scale: float) -> str:
 def merge_points(results: Iterable[Mapping[str, Any]], humans: int | None = None) -> tuple[str, dict, dict]:
     """``(h, {(policy, point name): summary}, {point name: point})`` at human count ``h`` (default: the first
     result's first); seeds of one policy (``config.seed``) are merged into the mean over seeds with a
-    Student-t interval (`over_seeds`) for each `TABLE_P_COLUMNS` key, and ``seeds`` their number."""
+    Student-t interval (`merge_seeds`) for each `TABLE_P_COLUMNS` key, and ``seeds`` their number."""
     results = list(results)
     if not results:
         raise ValueError("Table P: no preferences.json results")
@@ -129,11 +129,8 @@ def merge_points(results: Iterable[Mapping[str, Any]], humans: int | None = None
             if h in p["settings"]:
                 per_seed.setdefault((r["policy"], p["name"]), {})[seed] = p["settings"][h]
                 points.setdefault(p["name"], p)
-    merged = {}
-    for key, runs in per_seed.items():
-        runs_l = list(runs.values())
-        merged[key] = ({**runs_l[0], "seeds": 1} if len(runs_l) == 1 else
-                       {k: v for c, _, _ in TABLE_P_COLUMNS for k, v in over_seeds(runs_l, c).items()} | {"seeds": len(runs_l)})
+    columns = [c for c, _, _ in TABLE_P_COLUMNS]
+    merged = {key: {**merge_seeds(list(runs.values()), columns), "seeds": len(runs)} for key, runs in per_seed.items()}
     return h, merged, points
 
 

@@ -48,6 +48,17 @@ def over_seeds(summaries: list[dict[str, Any]], name: str) -> dict[str, Any]:
     return {name: mean, f"{name}_ci": [max(lo, mean - half), min(hi, mean + half)], "seeds": n}
 
 
+TABLE1_METRICS = ("success_rate", "social_score", "collision_rate", "timeout_rate", "navigation_time")
+
+
+def merge_seeds(runs: list[dict[str, Any]], names: Iterable[str]) -> dict[str, Any]:
+    """One summary from the summaries of several seeds: the run itself for one seed, else for each of ``names``
+    the mean over seeds with its Student-t interval (`over_seeds`)."""
+    if len(runs) == 1:
+        return runs[0]
+    return {k: v for name in names for k, v in over_seeds(runs, name).items()}
+
+
 def merge_by_policy(results: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
     """One result per policy, first-seen order.
 
@@ -65,12 +76,7 @@ def merge_by_policy(results: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
             m["budgets"][_seed(r)] = r["budget"]
     for m in merged.values():
         for h, per_seed in m["seeds"].items():
-            runs = list(per_seed.values())
-            if len(runs) == 1:
-                m["settings"][h] = runs[0]
-            else:
-                m["settings"][h] = {k: v for name in ("success_rate", "social_score", "collision_rate", "timeout_rate",
-                                                      "navigation_time") for k, v in over_seeds(runs, name).items()}
+            m["settings"][h] = merge_seeds(list(per_seed.values()), TABLE1_METRICS)
     rank = {name: i for i, name in enumerate(TABLE1_ORDER)}
     return sorted(merged.values(), key=lambda m: rank.get(m["policy"], len(rank)))  # stable: others keep their order
 

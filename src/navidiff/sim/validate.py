@@ -266,6 +266,8 @@ def check_preference(values: Any, name: str = "preferences") -> tuple[float, flo
     ValueError naming ``name``, the value and what is allowed (the Planner's ``preferences``,
     ``eval.test_preference``, a Table P grid point)."""
     try:
+        if isinstance(values, (str, bytes, dict)):  # "0.2,0,1" would iterate its characters
+            raise TypeError
         items = [float(x) for x in values]
     except (TypeError, ValueError):
         raise ValueError(f"{name}={values!r}: expected [social_distance, passing_side, speed_fraction]") from None
