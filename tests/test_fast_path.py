@@ -165,15 +165,24 @@ def test_shared_encoder_loss_equals_the_two_pass_loss_on_one_encoder(experiment:
 
 
 def test_shared_encoder_loss_fails_when_the_critic_would_read_stale_features() -> None:
-    """The collected robot_feat is dropped before the loss: a value head run without the actor pass fails."""
+    """The collected robot_feat is dropped before the loss: garbage in it changes nothing, and a value head run
+    without the actor pass fails."""
     from navidiff.models.factory import value_head
 
     cfg, env, actor, critic, loss, gae = _build(["experiment=navistar", *SMALL, "model.critic.share_encoder=true"])
     collector = make_collector(env, actor, cfg.algo, frames_per_batch(cfg.algo))
-    batch = next(iter(collector)).reshape(-1)
+    batch = next(iter(collector))
     collector.shutdown()
+    with torch.no_grad():
+        gae(batch)
+    mb = batch.reshape(-1)[:40]
+    stale = mb.clone()
+    stale.set(keys.ROBOT_FEAT, torch.full_like(stale.get(keys.ROBOT_FEAT), 7.0))
+    clean, garbage = loss(mb.clone()), loss(stale)
+    for k in ("loss_objective", "loss_critic", "explained_variance"):
+        torch.testing.assert_close(garbage[k], clean[k], rtol=0, atol=0, msg=k)
     with pytest.raises(KeyError):
-        value_head(critic)(batch.exclude(keys.ROBOT_FEAT))
+        value_head(critic)(mb.exclude(keys.ROBOT_FEAT))
     with pytest.raises(ValueError, match="needs the actor"):
         from navidiff.models.factory import make_critic
 

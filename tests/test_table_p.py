@@ -69,8 +69,8 @@ def test_fixed_preferences_on_the_same_scenes(tmp_path) -> None:
     # ... while the compliance targets move: a larger preferred distance is met on fewer steps
     assert s3[2]["distance_compliance"] < s3[0]["distance_compliance"]
     # sides -1 and +1 split the same passes (none exactly on the heading line)
-    if s3[0]["passes"]:
-        assert s3[0]["side_compliance_pooled"] + s3[1]["side_compliance_pooled"] == pytest.approx(1.0)
+    assert s3[0]["passes"] > 0  # the scenes do have passes
+    assert s3[0]["side_compliance_pooled"] + s3[1]["side_compliance_pooled"] == pytest.approx(1.0)
     saved = json.loads((tmp_path / "preferences.json").read_text())
     assert saved["points"][0]["settings"]["3"]["episodes"] == 10 and saved["humans"] == [3]
     assert "| linear | 0.6 | +1 | 1 |" in (tmp_path / "table_p.md").read_text()
