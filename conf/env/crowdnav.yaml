@@ -28,6 +28,7 @@ orca:  # CrowdNav ORCA policy (orca.py)
   time_horizon_obst: 5.0  # s, CrowdNav time_horizon_obst
   safety_space: 0.0  # m, CrowdNav safety_space
   radius_inflation: 0.01  # m, CrowdNav radius + 0.01 + safety_space
+  backend: auto  # torch (reference) | numba (fused CPU kernel, same numbers to float rounding) | auto: numba on CPU, torch on GPU
 sf:  # social force parameters (unused with orca), DSRNN values
   A: 2.0  # interaction strength
   B: 1.0  # m, interaction range

@@ -26,6 +26,7 @@ orca:  # ORCA parameters of the humans
   time_horizon_obst: 5.0  # s, kept for RVO2 parity (no polygon obstacles)
   safety_space: 0.25  # m, added to each radius given to ORCA (CrowdNav: 0)
   radius_inflation: 0.01  # m, CrowdNav adds 0.01 to every ORCA radius
+  backend: auto  # torch (reference) | numba (fused CPU kernel, same numbers to float rounding) | auto: numba on CPU, torch on GPU
 sf:  # social force parameters (human_policy=sf), DSRNN values
   A: 2.0  # interaction strength
   B: 1.0  # m, interaction range

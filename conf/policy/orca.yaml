@@ -8,3 +8,4 @@ radius_inflation: 0.01  # m, CrowdNav adds 0.01 to every radius given to RVO2
 neighbor_dist: 10.0  # m, neighbours strictly closer (centre to centre) are considered; CrowdNav 10
 max_neighbors: -1  # nearest neighbours considered, -1 = all (CrowdNav: 10)
 time_horizon: 5.0  # s, horizon of the velocity obstacles; CrowdNav 5
+backend: auto  # ORCA implementation: torch (reference) | numba (fused CPU kernel) | auto (numba on CPU, torch on GPU)

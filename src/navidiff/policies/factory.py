@@ -22,6 +22,7 @@ from navidiff.policies.linear import make_linear_policy
 from navidiff.policies.orca import OrcaRobot
 from navidiff.policies.social_force import SocialForceRobot
 from navidiff.sim.config import EnvConfig
+from navidiff.sim.orca import resolve_backend
 
 __all__ = [
     "POLICY_BUILDERS",
@@ -67,6 +68,7 @@ def make_orca_policy(
     neighbor_dist: float = 10.0,
     max_neighbors: int = -1,
     time_horizon: float = 5.0,
+    backend: str = "auto",
     name: str = "orca",
 ) -> TensorDictModule:
     """ORCA robot (CrowdNav's ``ORCA`` robot policy, see ``policies/orca.py``).
@@ -82,6 +84,7 @@ def make_orca_policy(
         neighbor_dist: m, ORCA neighbour distance.
         max_neighbors: nearest neighbours considered, ``-1`` all (CrowdNav: 10).
         time_horizon: s, ORCA time horizon.
+        backend: ORCA implementation: ``torch`` | ``numba`` | ``auto`` (numba on CPU where it imports).
         name: must be ``"orca"`` (the YAML's dispatch field).
     """
     _check_name("make_orca_policy", name, "orca")
@@ -95,6 +98,7 @@ def make_orca_policy(
         )
     if int(max_neighbors) != max_neighbors or (max_neighbors < 0 and max_neighbors != -1):
         raise ValueError(f"policy.max_neighbors={max_neighbors!r}: expected -1 (all) or an integer >= 0")
+    resolve_backend(backend, "cpu", field="policy.backend")  # unknown names fail here, at start-up
     module = OrcaRobot(
         _time_step("make_orca_policy", env_cfg, time_step),
         safety_space=safety_space,
@@ -102,6 +106,7 @@ def make_orca_policy(
         neighbor_dist=neighbor_dist,
         max_neighbors=int(max_neighbors),
         time_horizon=time_horizon,
+        backend=backend,
     )
     in_keys = [keys.ROBOT_STATE, keys.AGENTS, keys.AGENT_MASK, keys.AGENT_IS_STATIC]
     return TensorDictModule(module, in_keys=in_keys, out_keys=[keys.ACTION])

@@ -85,6 +85,7 @@ def orca_robot_action(
     neighbor_dist: float = 10.0,
     max_neighbors: int = -1,
     time_horizon: float = 5.0,
+    backend: str = "torch",
 ) -> Tensor:
     """The robot's ORCA velocity (row 0 of one batched RVO2 step).
 
@@ -95,6 +96,7 @@ def orca_robot_action(
         neighbor_dist: m, neighbours strictly closer (centre to centre) are considered.
         max_neighbors: nearest neighbours considered, ``-1`` all.
         time_horizon: s, horizon of the velocity obstacles.
+        backend: ORCA implementation, see :func:`navidiff.sim.orca.orca_step`.
 
     Returns:
         action (B, 2) holonomic ``(vx, vy)`` with norm at most ``v_pref``, clamped to the action
@@ -109,6 +111,7 @@ def orca_robot_action(
         max_neighbors=max_neighbors,
         time_horizon=time_horizon,
         dt=time_step,
+        backend=backend,
     )[:, 0]
     return clamp_to_action_box(vel, robot_state)
 
@@ -126,6 +129,7 @@ class OrcaRobot(nn.Module):
         neighbor_dist: m, ORCA neighbour distance.
         max_neighbors: nearest neighbours considered, ``-1`` all.
         time_horizon: s, ORCA time horizon.
+        backend: ORCA implementation (``torch`` | ``numba`` | ``auto``), resolved per call's device.
     """
 
     def __init__(
@@ -137,6 +141,7 @@ class OrcaRobot(nn.Module):
         neighbor_dist: float = 10.0,
         max_neighbors: int = -1,
         time_horizon: float = 5.0,
+        backend: str = "auto",
     ) -> None:
         super().__init__()
         self.params = dict(
@@ -146,6 +151,7 @@ class OrcaRobot(nn.Module):
             neighbor_dist=float(neighbor_dist),
             max_neighbors=int(max_neighbors),
             time_horizon=float(time_horizon),
+            backend=str(backend),
         )
 
     def forward(self, robot_state: Tensor, agents: Tensor, agent_mask: Tensor, agent_is_static: Tensor) -> Tensor:

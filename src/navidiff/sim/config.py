@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 HUMAN_POLICIES = ("orca", "sf", "replay")
+ORCA_BACKENDS = ("torch", "numba", "auto")  # navidiff.sim.orca.resolve_backend
 SCENARIOS = ("circle_crossing", "square_crossing")
 KINEMATICS = ("holonomic", "unicycle")
 COLLISION_CHECKS = ("swept", "pre_step")
@@ -27,6 +28,7 @@ class OrcaConfig:
     time_horizon_obst: float = 5.0  # s, kept for RVO2 parity (no polygon obstacles here)
     safety_space: float = 0.25  # m, added to the radius given to ORCA
     radius_inflation: float = 0.01  # m, CrowdNav adds 0.01 to every ORCA radius
+    backend: str = "auto"  # torch (reference) | numba (fused CPU kernel) | auto (numba on CPU, torch on GPU)
 
 
 @dataclass

@@ -27,7 +27,7 @@ from navidiff import keys
 from navidiff.sim.collision import pre_step_distance, swept_distance
 from navidiff.sim.config import COLLISION_CHECKS, HUMAN_POLICIES, EnvConfig
 from navidiff.sim.kinematics import robot_velocity
-from navidiff.sim.orca import orca_step
+from navidiff.sim.orca import orca_step, resolve_backend
 from navidiff.sim.replay import ReplayTracks, load_replay, scatter_rows
 from navidiff.sim.rewards import compute_reward
 from navidiff.sim.scenarios import Scene, redraw_goals, sample_scene
@@ -94,6 +94,7 @@ class CrowdSim:
         self.dt = float(cfg.time_step)
         self.max_steps = cfg.max_steps
         self._orca_pad = cfg.orca.radius_inflation + cfg.orca.safety_space
+        self.orca_backend = resolve_backend(cfg.orca.backend, self.device)  # errors name env.orca.backend
         self.state = CrowdState.zeros(self.batch_size, self.num_agents, self.device, dtype)
         self._started = False
         # replay: the recorded crowd, and each env's grid index into it (advanced by every step)
@@ -267,6 +268,7 @@ class CrowdSim:
                 max_neighbors=o.max_neighbors,
                 time_horizon=o.time_horizon,
                 dt=self.dt,
+                backend=self.orca_backend,
             )
         else:
             crowd = (s.pos, s.vel, s.goal, s.radius, s.v_pref, s.mask)

@@ -9,6 +9,11 @@ agents are the vectorised dimension and only the loops over constraints (at most
 ``max_neighbors``) remain in Python. Polygonal obstacles are not modelled: static obstacles are
 agents with zero speed.
 
+Backends (``backend=``, the env's ``env.orca.backend``): ``torch`` is this file, the reference;
+``numba`` is the fused CPU kernel of `navidiff.sim.orca_numba` (the same algorithm one agent at a
+time, equal to this path to float rounding); ``auto`` picks ``numba`` for CPU tensors when numba
+imports, else ``torch`` (GPU tensors).
+
 Layout: constraint lines are stored "structure of arrays", as four ``(K, M)`` tensors
 (direction x/y, point x/y) plus a float 0/1 activity mask, so that per-line slices are contiguous
 and reductions over lines run along dim 0. Branches are blended with 0/1 float masks
@@ -21,6 +26,8 @@ from __future__ import annotations
 
 import torch
 from torch import Tensor
+
+from navidiff.sim.config import ORCA_BACKENDS
 
 RVO_EPSILON = 1e-5  # RVO2's threshold for (almost) parallel lines
 _BIG = 1e30  # stands in for +inf in masked min/max (finite so that 0/1 blends stay exact)
@@ -278,6 +285,28 @@ def _lp3(ln: Lines, begin: Tensor, radius: Tensor, rx: Tensor, ry: Tensor) -> tu
     return rx, ry
 
 
+def resolve_backend(backend: str, device: torch.device | str, field: str = "env.orca.backend") -> str:
+    """The backend that runs for ``backend`` on ``device``: ``auto`` -> ``numba`` on CPU if it imports.
+
+    Raises a ValueError naming ``field`` for an unknown backend, ``numba`` on a non-CPU device, or
+    ``numba`` where the package is missing.
+    """
+    from navidiff.sim import orca_numba
+
+    if backend not in ORCA_BACKENDS:
+        raise ValueError(f"{field}={backend!r}: expected one of {', '.join(ORCA_BACKENDS)}")
+    cpu = torch.device(device).type == "cpu"
+    if backend == "auto":
+        return "numba" if cpu and orca_numba.available() else "torch"
+    if backend == "numba" and not cpu:
+        raise ValueError(f"{field}='numba': the fused kernel runs on CPU only, the device is {device}; "
+                         "use 'torch' or 'auto' on a GPU")
+    if backend == "numba" and not orca_numba.available():
+        raise ValueError(f"{field}='numba': the numba package is not installed (pip install numba==0.68.1); "
+                         "use 'torch' or 'auto'")
+    return backend
+
+
 def orca_step(
     positions: Tensor,
     velocities: Tensor,
@@ -290,6 +319,7 @@ def orca_step(
     max_neighbors: int,
     time_horizon: float,
     dt: float,
+    backend: str = "torch",
 ) -> Tensor:
     """New ORCA velocity of every agent, as one RVO2 ``doStep`` computes it.
 
@@ -300,10 +330,18 @@ def orca_step(
         mask: (B, N) bool; padded agents are ignored and get zero velocity.
         neighbor_dist, max_neighbors, time_horizon, dt: RVO2's agent and simulator parameters
             (``max_neighbors=-1``: all agents).
+        backend: ``torch`` (this implementation), ``numba`` (the fused CPU kernel) or ``auto``
+            (see the module docstring).
 
     Returns:
         new_velocities: (B, N, 2), same dtype and device as ``positions``.
     """
+    if backend != "torch" and resolve_backend(backend, positions.device, "backend") == "numba":
+        from navidiff.sim.orca_numba import orca_step_numba
+
+        return orca_step_numba(positions, velocities, pref_velocities, radius, max_speed, mask,
+                               neighbor_dist=neighbor_dist, max_neighbors=max_neighbors,
+                               time_horizon=time_horizon, dt=dt)
     b, n, _ = positions.shape
     m = b * n
     idx, valid = orca_neighbours(positions, mask, neighbor_dist=neighbor_dist, max_neighbors=max_neighbors)

@@ -25,6 +25,7 @@ from navidiff.sim.config import (
     COLLISION_CHECKS,
     HUMAN_POLICIES,
     KINEMATICS,
+    ORCA_BACKENDS,
     REPLAY_SCENES,
     REWARDS,
     SCENARIOS,
@@ -228,6 +229,7 @@ def validate_env_config(cfg: EnvConfig) -> None:
     c.positive("orca.time_horizon_obst", o.time_horizon_obst)
     c.nonneg("orca.safety_space", o.safety_space)
     c.nonneg("orca.radius_inflation", o.radius_inflation)
+    c.choice("orca.backend", o.backend, ORCA_BACKENDS, "ORCA backend")
 
     c.nonneg("sf.A", cfg.sf.A)
     c.positive("sf.B", cfg.sf.B)
