@@ -58,6 +58,8 @@ def main(cfg: DictConfig) -> None:
 
 if __name__ == "__main__":
     # Hydra's own files (.hydra/, train.log) go into the run folder unless the command says otherwise.
+    # Inserted first, not appended: after a flag with a value (--cfg job, --info config) argparse
+    # would not take a trailing override as one of the positional overrides.
     if not any(a.startswith(("hydra.run.dir=", "hydra.sweep.dir=", "-m", "--multirun")) for a in sys.argv[1:]):
-        sys.argv.append("hydra.run.dir=${run_dir}")
+        sys.argv.insert(1, "hydra.run.dir=${run_dir}")
     main()

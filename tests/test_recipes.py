@@ -102,3 +102,23 @@ def test_bench_planner_times_eager_and_exported_for_each_crowd_size():
     for r in rows:  # a PH policy exports on its fast path (closed-form dH/dx)
         assert r["calls"] == 4 and r["slots"] == 4 and r["history"] == 6
         assert 0 < r["p50_ms"] <= r["p99_ms"] <= r["max_ms"] and r["mean_ms"] <= r["max_ms"]
+
+
+def test_train_cfg_job_and_info_compose_every_experiment():
+    """`recipes/train.py experiment=X --cfg job` prints X's composed config (the run-dir override the
+    script adds must not land after Hydra's flags), and `--info config` works too."""
+    import yaml
+
+    names = sorted(p.stem for p in (REPO / "conf" / "experiment").glob("*.yaml"))
+    assert len(names) >= 11
+    env = {"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"}
+    procs = {n: subprocess.Popen([sys.executable, "recipes/train.py", f"experiment={n}", "--cfg", "job"], cwd=REPO,
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) for n in names}
+    for name, proc in procs.items():
+        out, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, (name, err[-2000:])
+        cfg = yaml.safe_load(out)
+        assert cfg["experiment_name"] == name and cfg["run_dir"] == "${output_dir}/${experiment_name}/seed${seed}"
+        assert "algo" in cfg and "env" in cfg and cfg["env"]["orca"]["backend"] == "auto"
+    info = _run("recipes/train.py", "experiment=navistar", "--info", "config")
+    assert "experiment_name: navistar" in info.stdout

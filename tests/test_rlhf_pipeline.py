@@ -61,17 +61,23 @@ def test_pipeline_pretrains_then_fine_tunes_on_labels_and_resumes(tmp_path, monk
     assert metrics["humans"] == [2, 3] and (run / "policy.pt").exists()
 
 
-def test_feedback_round_relabels_the_whole_buffer_and_nothing_else(tmp_path) -> None:
-    cfg = _cfg(f"run_dir={tmp_path}", f"algo.label_store={tmp_path / 'labels.sqlite'}", "algo.seed_frames=120")
+def _feedback_and_buffer(tmp_path, frames: int, *extra: str):
+    """A PreferenceFeedback on the tiny env and a buffer filled through its `on_batch` (40-frame batches)."""
+    cfg = _cfg(f"run_dir={tmp_path}", f"algo.label_store={tmp_path / 'labels.sqlite'}", *extra)
     torch.manual_seed(0)
     env = make_train_env(cfg)
     actor, _ = make_models(cfg, env)
     feedback = PreferenceFeedback(cfg)
     buffer = ReplayBuffer(storage=LazyTensorStorage(1000), batch_size=16)
-    collector = make_collector(env, actor, cfg.algo, 160)  # 4 batches of 40 frames (rollout_steps 10)
+    collector = make_collector(env, actor, cfg.algo, frames)
     for batch in collector:
         buffer.extend(feedback.on_batch(batch).reshape(-1))
     collector.shutdown()
+    return feedback, buffer
+
+
+def test_feedback_round_relabels_the_whole_buffer_and_nothing_else(tmp_path) -> None:
+    feedback, buffer = _feedback_and_buffer(tmp_path, 160, "algo.seed_frames=120")  # 4 batches of 40 frames
     before = buffer[:].clone()
     stats = feedback.maybe_update(160, buffer)
     assert stats["rlhf_labels"] == 20 and feedback.trained
@@ -82,4 +88,69 @@ def test_feedback_round_relabels_the_whole_buffer_and_nothing_else(tmp_path) -> 
     for key in before.keys(True, True):
         if key != ("next", keys.REWARD):
             assert torch.equal(after.get(key), before.get(key)), key
+    feedback.store.close()
+
+
+def test_pipeline_with_every_network_reading_the_preference(tmp_path, monkeypatch) -> None:
+    """model.actor.init_reads_cond, model.critic.reads_preference and algo.q_reads_preference through
+    both stages: the checkpoints hold networks whose first layers take the preference's 3 inputs."""
+    monkeypatch.setenv("WANDB_MODE", "disabled")
+    run = tmp_path / "run"
+    result = run_training(_cfg(f"run_dir={run}", "model.actor.init_reads_cond=true", "model.critic.reads_preference=true",
+                               "algo.q_reads_preference=true", "algo.total_frames=240", "eval.humans=[3]"))
+    assert result["finished"] and result["frames"] == 240
+    pre, fine = load_checkpoint(run / "pretrain" / "checkpoint.pt"), load_checkpoint(run / "checkpoint.pt")
+    d, cond = 16, 3 + 2 * 16  # encoder width, I_C width (preference + mean / max of the obstacle features)
+    v_first = next(w for k, w in pre["critic"].items() if k.endswith("weight") and "encoder" not in k)
+    assert v_first.shape[1] == d + 3  # [robot_feat, preference]
+    q_first = next(w for k, w in fine["critic"].items() if k.endswith("mlp.0.weight"))
+    assert q_first.shape[1] == d + 2 + 3  # [robot_feat, action, preference]
+    f_mu = next(w for k, w in fine["actor"].items() if k.endswith("f_mu.0.weight"))
+    assert f_mu.shape[1] == 2 + d + cond  # [anchor, robot_feat, I_C]
+
+
+@pytest.mark.parametrize("answers", [0, 1, 12])
+def test_human_teacher_rounds_relabel_only_with_a_fitted_model(tmp_path, monkeypatch, answers) -> None:
+    """teacher=human: a person (simulated during human_wait_s) answers 0, 1 or 12 of the round's 20
+    queries. With fewer than 2 labels no model is fitted: the buffer keeps the env reward and the round
+    warns; with 12 the model is fitted and the buffer holds its rewards."""
+    import navidiff.train.rlhf as rlhf_mod
+
+    feedback, buffer = _feedback_and_buffer(tmp_path, 160, "algo.seed_frames=120", "algo.teacher=human",
+                                            "algo.human_wait_s=1")
+    before = buffer[:].clone()
+
+    class Person:  # answers `answers` open queries while the trainer waits
+        @staticmethod
+        def sleep(_seconds: float) -> None:
+            for _ in range(answers):
+                q = feedback.store.next_query()
+                feedback.store.add_label(q["left"], q["right"], 1.0, teacher="human", query_id=q["id"])
+
+        perf_counter = staticmethod(rlhf_mod.time.perf_counter)
+
+    monkeypatch.setattr(rlhf_mod, "time", Person)
+    if answers < 2:
+        with pytest.warns(RuntimeWarning, match="no reward model fitted; the replay buffer and new batches keep the env"):
+            stats = feedback.maybe_update(160, buffer)
+        assert not feedback.trained and stats["rlhf_fitted"] == 0.0
+        assert torch.equal(buffer[:]["next", keys.REWARD], before["next", keys.REWARD])  # env reward kept
+        if answers == 0:
+            assert "rlhf_new_labels" in stats and stats["rlhf_new_labels"] == 0
+    else:
+        stats = feedback.maybe_update(160, buffer)
+        assert feedback.trained and stats["rlhf_fitted"] == 1.0 and stats["rlhf_new_labels"] == answers
+        predicted = feedback.model.predict(features_from_td(buffer[:], 5, False, action_frame="executed"))
+        torch.testing.assert_close(buffer[:]["next", keys.REWARD].squeeze(-1), predicted)
+    feedback.store.close()
+
+
+def test_human_teacher_round_without_answers_says_so(tmp_path, monkeypatch) -> None:
+    import navidiff.train.rlhf as rlhf_mod
+
+    feedback, buffer = _feedback_and_buffer(tmp_path, 80, "algo.seed_frames=40", "algo.teacher=human",
+                                            "algo.human_wait_s=1")
+    monkeypatch.setattr(rlhf_mod.time, "sleep", lambda s: None)
+    with pytest.warns(RuntimeWarning, match=r"no labels arrived within algo.human_wait_s=1 s \(teacher=human\)"):
+        feedback.maybe_update(80, buffer)
     feedback.store.close()

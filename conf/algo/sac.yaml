@@ -21,4 +21,5 @@ min_alpha: 1.0e-3  # temperature clamp, low (mixtures can run alpha away; pH-MAR
 max_alpha: 1.0  # temperature clamp, high
 target_entropy: -2.0  # -|A| for the 2-D command
 q_hidden: [256, 256]  # MLP widths of each Q-network on [robot_feat, action] (own encoder per network)
+q_reads_preference: false  # true: each Q-network reads [robot_feat, action, preference] (the learned reward depends on I_C); issue 14, not yet measured
 max_grad_norm: 10.0  # gradient-norm clip per optimizer (actor, Q, alpha)

@@ -96,7 +96,8 @@ class DeployPolicy(TensorDictSequential):
         history: T of the window the actor reads (0: the flat robot-centric keys).
         use_heading: observe the heading (unicycle robots).
         action_frame: ``robot`` (the actor commands robot-centric velocities) or ``world``.
-        exploration: the actor's exploration type (deterministic: the squashed median).
+        exploration: the actor's exploration type (deterministic: the Gaussian actor's squashed median,
+            the diffusion actor's medoid candidate).
     """
 
     def __init__(self, actor: TensorDictModule, history: int, use_heading: bool = False,

@@ -3,7 +3,7 @@
 Data space. The diffusion runs in the pre-tanh space ``z`` of the policy: the executed action is
 ``a = low + (high - low) (tanh(z) + 1) / 2`` (``v_pref * tanh(z)`` for a symmetric box). The anchor
 (e.g. the port-Hamiltonian action) reaches `LeapfrogHead` already mapped to z-space by the caller,
-and so do the executed actions given to `LeapfrogHead.eps_loss`. The refined candidates are
+and so do the collected actions given to `LeapfrogHead.eps_loss`. The refined candidates are
 soft-bounded with ``loc_bound * tanh(c / loc_bound)`` (as `GaussianHead` bounds its location) and
 become the component locations of `navidiff.models.mixture.UniformTanhMixture`.
 
@@ -176,7 +176,8 @@ class LeapfrogHead(nn.Module):
     """LED head: robot_feat (B, d), cond (B, c), anchor (B, A) or None -> cand (B, K, A), mu (B, A), logvar (B, 1).
 
     All tensors are in the pre-tanh space z (see the module docstring). Initializer:
-    ``mu = anchor + f_mu([anchor, robot_feat])`` with the last layer of f_mu zero, so mu starts
+    ``mu = anchor + f_mu([anchor, robot_feat])`` (``[anchor, robot_feat, cond]`` with ``init_cond``:
+    the initializer reads I_C too) with the last layer of f_mu zero, so mu starts
     exactly at the anchor (``anchored=False``: ``mu = f_mu(robot_feat)``, anchor must be None);
     ``logvar = f_sigma(.)`` softly bounded to ``[min_logvar, max_logvar]`` (``init_std`` at init);
     ``C = f_C([., scale_enc(logvar)])`` (B, K, A), ``C_hat = C / mean_dims(std_K(C))`` (LED);
@@ -202,8 +203,11 @@ class LeapfrogHead(nn.Module):
         init_std: float = 0.5,
         min_logvar: float = -12.0,
         max_logvar: float = 2.0,
+        init_cond: bool = False,
     ) -> None:
         super().__init__()
+        if not isinstance(init_cond, bool):
+            raise ValueError(f"diffusion.init_cond={init_cond!r}: must be true or false")
         ints = {"feat_dim": (feat_dim, 1), "cond_dim": (cond_dim, 0), "action_dim": (action_dim, 1),
                 "candidates": (candidates, 2), "steps": (steps, 1), "hidden": (hidden, 2),
                 "time_embed": (time_embed, 2)}
@@ -227,7 +231,8 @@ class LeapfrogHead(nn.Module):
         frac = (2.0 * math.log(init_std) - min_logvar) / (max_logvar - min_logvar)
         self.logvar_bias = math.log(frac / (1.0 - frac))  # sigmoid(raw + bias) = frac at raw = 0
 
-        in_dim = feat_dim + (action_dim if self.anchored else 0)
+        self.init_cond = init_cond and cond_dim > 0
+        in_dim = feat_dim + (action_dim if self.anchored else 0) + (cond_dim if self.init_cond else 0)
         widths = (hidden, hidden // 2)
         self.f_mu = make_mlp(in_dim, widths, action_dim, "silu", out_gain=0.0)
         self.f_sigma = make_mlp(in_dim, widths, 1, "silu", out_gain=0.01)
@@ -236,21 +241,26 @@ class LeapfrogHead(nn.Module):
         self.schedule = LinearBetaSchedule(steps, beta_start, beta_end)
         self.eps_net = EpsNet(action_dim, feat_dim, cond_dim, hidden, time_embed)
 
-    def _inputs(self, robot_feat: Tensor, anchor: Tensor | None) -> Tensor:
+    def _inputs(self, robot_feat: Tensor, anchor: Tensor | None, cond: Tensor | None) -> Tensor:
         if self.anchored and anchor is None:
             raise ValueError("LeapfrogHead(anchored=True) needs an anchor (B, A) in z-space, got None")
         if not self.anchored and anchor is not None:
             raise ValueError("LeapfrogHead(anchored=False) takes no anchor: pass anchor=None or build it anchored")
-        return torch.cat([anchor, robot_feat], dim=-1) if self.anchored else robot_feat
+        if self.init_cond and cond is None:
+            raise ValueError("LeapfrogHead(init_cond=True) needs cond (B, c) for its initializer, got None")
+        parts = ([anchor] if self.anchored else []) + [robot_feat] + ([cond] if self.init_cond else [])
+        return torch.cat(parts, dim=-1) if len(parts) > 1 else robot_feat
 
     @staticmethod
     def normalize(c: Tensor) -> Tensor:
         """C (B, K, A) -> C / mean_A(std_K(C)): unit mean spread over the candidates."""
         return c / (c.std(dim=-2, keepdim=True).mean(dim=-1, keepdim=True) + 1e-12)
 
-    def initialize(self, robot_feat: Tensor, anchor: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
-        """Initializer: -> mu (B, A), logvar (B, 1), C_hat (B, K, A)."""
-        h = self._inputs(robot_feat, anchor)
+    def initialize(
+        self, robot_feat: Tensor, anchor: Tensor | None = None, cond: Tensor | None = None
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """Initializer: -> mu (B, A), logvar (B, 1), C_hat (B, K, A) (``cond`` read with ``init_cond`` only)."""
+        h = self._inputs(robot_feat, anchor, cond)
         mu = self.f_mu(h) + (anchor if self.anchored else 0.0)
         span = self.max_logvar - self.min_logvar
         logvar = self.min_logvar + span * torch.sigmoid(self.f_sigma(h) + self.logvar_bias)
@@ -269,7 +279,7 @@ class LeapfrogHead(nn.Module):
         self, robot_feat: Tensor, cond: Tensor | None, anchor: Tensor | None = None
     ) -> tuple[Tensor, Tensor, Tensor]:
         """-> cand (B, K, A) bounded pre-tanh candidates, mu (B, A), logvar (B, 1)."""
-        mu, logvar, c_hat = self.initialize(robot_feat, anchor)
+        mu, logvar, c_hat = self.initialize(robot_feat, anchor, cond)
         x_kappa = mu.unsqueeze(-2) + torch.exp(0.5 * logvar).unsqueeze(-2) * c_hat
         x0 = self.denoise(x_kappa, robot_feat, cond)
         return self.loc_bound * torch.tanh(x0 / self.loc_bound), mu, logvar
@@ -279,7 +289,7 @@ class LeapfrogHead(nn.Module):
     ) -> Tensor:
         """Epsilon-MSE (LED's antithetic t, halves t and steps-1-t) on x0 (B, A) in z-space -> scalar.
 
-        The Diffusion-QL / DIPO behaviour-cloning regulariser: x0 are executed actions mapped to z
+        The Diffusion-QL / DIPO behaviour-cloning regulariser: x0 are the collected actions mapped to z
         by the caller (detach them there if the policy should not be trained through them).
         """
         b, steps = x0.shape[0], self.schedule.steps

@@ -26,9 +26,9 @@ from torchrl.modules import ProbabilisticActor, ValueOperator
 
 from navidiff import keys
 from navidiff.models.encoder import MLPEncoder, SpatialTemporalEncoder
-from navidiff.models.heads import ACTIVATIONS, BoxTanhNormal, GaussianHead, RobotFeatures, ValueNet
+from navidiff.models.heads import ACTIVATIONS, BoxTanhNormal, ConcatMLP, GaussianHead, RobotFeatures, ValueNet
 from navidiff.models.port_hamiltonian import PortHamiltonianLayer
-from navidiff.models.condition import ConditionEncoder
+from navidiff.models.condition import PREFERENCE_DIM, ConditionEncoder
 from navidiff.models.diffusion import LeapfrogHead
 from navidiff.models.mixture import UniformTanhMixture
 from navidiff.models.stages import AnchoredGaussianHead, LeapfrogStage, PortHamiltonianStage, ScaleHead
@@ -242,6 +242,7 @@ def make_diffusion_actor(
     max_scale: float | None = None,
     eps_loss_coeff: float = 1.0,
     default_interaction_type: str = "deterministic",
+    init_reads_cond: bool = False,
 ) -> ProbabilisticActor:
     """Leapfrog diffusion actor (``model/actor=diffusion``; NaviSTAR+Diff, and NaviDIFF with ``ph``).
 
@@ -249,16 +250,19 @@ def make_diffusion_actor(
     the newest frame) -> ``cond`` = I_C; [PH stage -> ``ph_action`` ...]; `LeapfrogStage` ->
     ``cand_actions`` (*b, K, 2), ``led_mu``, ``led_logvar``; `ScaleHead` -> ``scale`` (*b, 2);
     `UniformTanhMixture` over the K candidates in the action box -> ``action``, ``action_log_prob``.
-    The deterministic action is the medoid candidate.
+    The deterministic action is the medoid candidate. ``init_reads_cond``: the LED initializer
+    (mu, log-variance, C) reads I_C as well as ``robot_feat`` (the denoiser always does).
     """
     interaction = _interaction(default_interaction_type)
+    if not isinstance(init_reads_cond, bool):
+        raise ValueError(f"actor.init_reads_cond={init_reads_cond!r}: must be true or false")
     low, high = _box(action_spec)
     obs = encoder_in_keys(history)
     enc = _encoder_stage(encoder, obs, agents=ph is not None)
     cond_net = ConditionEncoder(agent_dim, history, width=cond_width)
     cond = TensorDictModule(cond_net, in_keys=[keys.PREFERENCE, *obs[1:]], out_keys=[keys.COND])
     head = LeapfrogHead(encoder.d_model, cond_net.out_dim, low.numel(), candidates, steps, beta_start, beta_end,
-                        leap, hidden, time_embed, noise_scale, anchored=ph is not None)
+                        leap, hidden, time_embed, noise_scale, anchored=ph is not None, init_cond=init_reads_cond)
     led_in = [keys.ROBOT_FEAT, keys.COND] + ([keys.PH_ACTION] if ph is not None else [])
     led = TensorDictModule(LeapfrogStage(head, low, high, eps_loss_coeff), in_keys=led_in,
                            out_keys=[keys.CAND_ACTIONS, keys.LED_MU, keys.LED_LOGVAR])
@@ -342,8 +346,12 @@ def make_value_critic(
     hidden: Sequence[int] = (256, 256),
     activation: str = "tanh",
     share_encoder: bool = False,
+    reads_preference: bool = False,
 ) -> TensorDictModule:
-    """State-value critic (``model/critic=value``): obs -> ``state_value`` (*b, 1).
+    """State-value critic (``model/critic=value``): obs [, ``preference`` (*b, 3)] -> ``state_value`` (*b, 1).
+
+    ``reads_preference``: the value MLP reads ``[robot_feat, preference]``, so V can tell how well the
+    state suits the episode's I_C (whose terms the preference reward scores); else ``robot_feat`` only.
 
     ``share_encoder: false``: a `ValueOperator` with its own encoder (``encoder`` is a fresh instance).
     ``share_encoder: true``: ``encoder`` is the actor's; the critic is the chain encoder -> ``robot_feat``
@@ -352,12 +360,16 @@ def make_value_critic(
     """
     if activation not in ACTIVATIONS:
         raise ValueError(f"critic.activation={activation!r}: allowed: {sorted(ACTIVATIONS)}")
-    if not isinstance(share_encoder, bool):
-        raise ValueError(f"critic.share_encoder={share_encoder!r}: must be true or false")
-    net = ValueNet(encoder, encoder.d_model, tuple(hidden), activation)
+    for name, flag in (("share_encoder", share_encoder), ("reads_preference", reads_preference)):
+        if not isinstance(flag, bool):
+            raise ValueError(f"critic.{name}={flag!r}: must be true or false")
+    extra = PREFERENCE_DIM if reads_preference else 0
+    net = ValueNet(encoder, encoder.d_model, tuple(hidden), activation, extra_dim=extra)
+    pref = [keys.PREFERENCE] if reads_preference else []
     if not share_encoder:
-        return ValueOperator(net, in_keys=encoder_in_keys(history), out_keys=[keys.STATE_VALUE])
-    head = ValueOperator(net.mlp, in_keys=[keys.ROBOT_FEAT], out_keys=[keys.STATE_VALUE])
+        return ValueOperator(net, in_keys=[*encoder_in_keys(history), *pref], out_keys=[keys.STATE_VALUE])
+    value_mlp = ConcatMLP(net.mlp) if reads_preference else net.mlp  # the bare MLP keeps older checkpoints' keys
+    head = ValueOperator(value_mlp, in_keys=[keys.ROBOT_FEAT, *pref], out_keys=[keys.STATE_VALUE])
     chain = TensorDictSequential(_encoder_stage(encoder, encoder_in_keys(history), agents=False), head)
     chain.__dict__[SHARED_CRITIC] = True
     return chain

@@ -128,18 +128,32 @@ class GaussianHead(nn.Module):
 
 
 class ValueNet(nn.Module):
-    """Own encoder + MLP: observation -> ``state_value`` (*b, 1) (the critic of `make_critic`)."""
+    """Own encoder + MLP: observation [, extra (*b, extra_dim)] -> ``state_value`` (*b, 1) (the critic of
+    `make_critic`; ``extra`` is e.g. the preference I_C, concatenated to ``robot_feat``)."""
 
     def __init__(
-        self, encoder: nn.Module, feat_dim: int, hidden: Sequence[int] = (256, 256), activation: str = "tanh"
+        self, encoder: nn.Module, feat_dim: int, hidden: Sequence[int] = (256, 256), activation: str = "tanh",
+        extra_dim: int = 0,
     ) -> None:
         super().__init__()
         self.encoder = encoder
-        self.mlp = make_mlp(feat_dim, hidden, 1, activation, out_gain=1.0)
+        self.mlp = make_mlp(feat_dim + extra_dim, hidden, 1, activation, out_gain=1.0)
 
-    def forward(self, robot: Tensor, agents: Tensor, mask: Tensor, is_static: Tensor) -> Tensor:
-        """Encoder inputs (see `navidiff.models.encoder`) -> value (*b, 1)."""
-        return self.mlp(robot_features(self.encoder, robot, agents, mask, is_static))
+    def forward(self, robot: Tensor, agents: Tensor, mask: Tensor, is_static: Tensor, *extra: Tensor) -> Tensor:
+        """Encoder inputs (see `navidiff.models.encoder`) [, extra] -> value (*b, 1)."""
+        feat = robot_features(self.encoder, robot, agents, mask, is_static)
+        return self.mlp(torch.cat([feat, *(e.to(feat.dtype) for e in extra)], dim=-1) if extra else feat)
+
+
+class ConcatMLP(nn.Module):
+    """``mlp([x, *extra])``: the value head on ``robot_feat`` [and ``preference``] of a shared-encoder critic."""
+
+    def __init__(self, mlp: nn.Module) -> None:
+        super().__init__()
+        self.mlp = mlp
+
+    def forward(self, x: Tensor, *extra: Tensor) -> Tensor:
+        return self.mlp(torch.cat([x, *(e.to(x.dtype) for e in extra)], dim=-1) if extra else x)
 
 
 class RobotFeatures(nn.Module):

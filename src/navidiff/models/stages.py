@@ -5,7 +5,7 @@
 * `AnchoredGaussianHead`: the Gaussian head whose pre-tanh location starts at the PH action
   (NaviSTAR+PH).
 * `LeapfrogStage`: `LeapfrogHead` with the PH action (if any) mapped to the pre-tanh anchor, and
-  the auxiliary epsilon-MSE on executed actions (`LeapfrogStage.aux_loss`).
+  the auxiliary epsilon-MSE on the collected actions (`LeapfrogStage.aux_loss`).
 * `ScaleHead`: ``robot_feat`` -> the mixture's per-dimension pre-tanh std.
 * `to_pre_tanh`: an action in the box -> the pre-tanh space of the squashed policies.
 
@@ -114,7 +114,7 @@ class LeapfrogStage(nn.Module):
 
     def aux_loss(self, action: Tensor, robot_feat: Tensor, cond: Tensor,
                  generator: torch.Generator | None = None) -> Tensor:
-        """``eps_loss_coeff`` x the epsilon-MSE of the denoiser on the executed actions (mapped to z, detached)."""
+        """``eps_loss_coeff`` x the epsilon-MSE of the denoiser on the collected box actions (mapped to z, detached)."""
         x0 = to_pre_tanh(action.detach(), self.low, self.high)
         return self.eps_loss_coeff * self.head.eps_loss(x0, robot_feat, cond, generator)
 

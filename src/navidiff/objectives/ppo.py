@@ -166,7 +166,7 @@ def write_values(batch: TensorDictBase, critic: TensorDictModule, value_key: str
     e, t = batch.shape
     head = value_head(critic)
     if head is not None and keys.ROBOT_FEAT in batch.keys():  # the actor's features of the collected steps
-        value = head(batch.select(keys.ROBOT_FEAT).reshape(-1)).get(value_key).reshape(e, t, -1)
+        value = head(batch.select(*head.in_keys).reshape(-1)).get(value_key).reshape(e, t, -1)
     else:
         value = critic(batch.select(*obs).reshape(-1)).get(value_key).reshape(e, t, -1)
     nxt = batch.get(keys.NEXT)

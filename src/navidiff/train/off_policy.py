@@ -38,6 +38,7 @@ from navidiff import keys
 from navidiff.deploy.policy import make_deploy_policy
 from navidiff.envs.factory import apply_threads
 from navidiff.models.factory import encoder_in_keys, make_encoder, observation_sizes
+from navidiff.models.condition import PREFERENCE_DIM
 from navidiff.models.heads import make_mlp
 from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, warm_start
 from navidiff.train.logging import make_logger
@@ -61,26 +62,33 @@ class Feedback(Protocol):
 
 
 class QValueNet(nn.Module):
-    """Own encoder + MLP on ``[robot_feat, action]``: observation, ``action`` (*b, 2) -> Q (*b, 1)."""
+    """Own encoder + MLP on ``[robot_feat, action (, preference)]``: observation, ``action`` (*b, 2)
+    [, ``preference`` (*b, extra_dim)] -> Q (*b, 1)."""
 
-    def __init__(self, encoder: nn.Module, action_dim: int, hidden: tuple[int, ...]) -> None:
+    def __init__(self, encoder: nn.Module, action_dim: int, hidden: tuple[int, ...], extra_dim: int = 0) -> None:
         super().__init__()
         self.encoder = encoder
-        self.mlp = make_mlp(encoder.d_model + action_dim, hidden, 1, "relu", out_gain=1.0)
+        self.mlp = make_mlp(encoder.d_model + action_dim + extra_dim, hidden, 1, "relu", out_gain=1.0)
 
     def forward(self, robot: torch.Tensor, agents: torch.Tensor, mask: torch.Tensor, is_static: torch.Tensor,
-                action: torch.Tensor) -> torch.Tensor:
+                action: torch.Tensor, *extra: torch.Tensor) -> torch.Tensor:
         feat = self.encoder(robot, agents, mask, is_static)[1]
-        return self.mlp(torch.cat([feat, action], dim=-1))
+        return self.mlp(torch.cat([feat, action, *(e.to(feat.dtype) for e in extra)], dim=-1))
 
 
 def make_qvalue(cfg: DictConfig, env: Any) -> ValueOperator:
-    """Q(s, a) (``state_action_value``) with a fresh ``cfg.model.encoder`` and ``algo.q_hidden``."""
+    """Q(s, a [, I_C]) (``state_action_value``) with a fresh ``cfg.model.encoder`` and ``algo.q_hidden``;
+    ``algo.q_reads_preference``: the Q-MLP reads ``preference`` too (the learned reward depends on it)."""
     sizes = observation_sizes(env)
-    net = QValueNet(make_encoder(cfg.model.encoder, **sizes), 2, tuple(int(h) for h in cfg.algo.q_hidden))
+    reads = cfg.algo.get("q_reads_preference", False)
+    if not isinstance(reads, bool):
+        raise ValueError(f"algo.q_reads_preference={reads!r}: must be true or false")
+    net = QValueNet(make_encoder(cfg.model.encoder, **sizes), 2, tuple(int(h) for h in cfg.algo.q_hidden),
+                    extra_dim=PREFERENCE_DIM if reads else 0)
     robot = env.observation_spec[encoder_in_keys(sizes["history"])[0]]
     net = net.to(robot.device).to(robot.dtype)
-    return ValueOperator(net, in_keys=[*encoder_in_keys(sizes["history"]), keys.ACTION],
+    return ValueOperator(net, in_keys=[*encoder_in_keys(sizes["history"]), keys.ACTION,
+                                       *([keys.PREFERENCE] if reads else [])],
                          out_keys=[STATE_ACTION_VALUE])
 
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -105,11 +106,25 @@ class PreferenceFeedback:
         left, right, method = self._queries()
         if left is None:
             return {}
+        before = self.labels_total()
         new = self._answer(left, right, method)
-        stats = self._fit()
-        relabel_buffer(buffer, self.model, action_frame="executed")
         self.rounds += 1
+        if self.teacher is None:  # people label asynchronously on recipes/label.py: count what arrived
+            new = self.labels_total() - before
+            if new == 0:
+                warnings.warn(f"feedback round {self.rounds}: no labels arrived within algo.human_wait_s="
+                              f"{self.algo.human_wait_s} s (teacher=human); answer the queries on recipes/label.py "
+                              f"--store {self.algo.label_store}", RuntimeWarning, stacklevel=2)
+        stats = self._fit()
+        if stats:  # a model was fitted on this round's labels: the buffer gets its rewards
+            relabel_buffer(buffer, self.model, action_frame="executed")
+        else:
+            warnings.warn(f"feedback round {self.rounds}: {len(self.store.pairs()[2])} usable label(s) so far "
+                          "(needs >= 2), no reward model fitted; the replay buffer and new batches keep "
+                          + ("the previous model's rewards" if self.trained else "the env reward"),
+                          RuntimeWarning, stacklevel=2)
         stats.update({"rlhf_round": self.rounds, "rlhf_labels": self.labels_total(), "rlhf_new_labels": new,
+                      "rlhf_fitted": float(bool(stats)),
                       "rlhf_oracle_agreement": self.oracle_agreement(), "rlhf_seconds": time.perf_counter() - t0})
         return stats
 
