@@ -12,6 +12,7 @@ Writes metrics.json, table.md and episodes.csv into the Hydra run folder and pri
 """
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import hydra
@@ -19,8 +20,9 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from navidiff.envs.factory import apply_threads, to_env_config
-from navidiff.eval.evaluate import evaluate, load_policy
-from navidiff.eval.preferences import PREFERENCE_MODES, evaluate_preferences, grid_points
+from navidiff.eval.evaluate import check_policy_config, evaluate, load_policy_and_config
+from navidiff.eval.config_check import check_eval_config
+from navidiff.eval.preferences import evaluate_preferences
 from navidiff.policies.factory import make_policy
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
@@ -31,12 +33,11 @@ def main(cfg: DictConfig) -> None:
     apply_threads(cfg)
     out = Path(HydraConfig.get().runtime.output_dir)
     env_cfg = to_env_config(cfg.env).validate()
-    if cfg.eval.preferences not in PREFERENCE_MODES:
-        raise ValueError(f"eval.preferences={cfg.eval.preferences!r}: allowed: {', '.join(PREFERENCE_MODES)}")
-    if cfg.eval.preferences == "grid":
-        grid_points(cfg.eval.preference_grid)  # bad grid values fail here, before any evaluation
+    check_eval_config(cfg)  # every eval.* field (the grid's too) fails here, before any evaluation
     if cfg.checkpoint:
-        policy, name = load_policy(cfg.checkpoint), Path(cfg.checkpoint).stem
+        (policy, trained), name = load_policy_and_config(cfg.checkpoint), Path(cfg.checkpoint).stem
+        for line in check_policy_config(trained, cfg, str(cfg.checkpoint)):  # raises unless allowed
+            warnings.warn(f"eval.allow_config_mismatch=true: {line}", stacklevel=1)
     else:
         policy, name = make_policy(cfg.policy, env_cfg), str(cfg.policy.name)
     OmegaConf.save(cfg, out / "config.yaml")

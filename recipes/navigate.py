@@ -25,7 +25,10 @@ from omegaconf import DictConfig, OmegaConf
 
 from navidiff.deploy.planner import PlannerSettings, command_warnings, reads_preference
 from navidiff.envs.factory import apply_threads, to_env_config
-from navidiff.eval.evaluate import evaluate_setting, load_policy_and_config, with_preference, write_json
+from navidiff.eval.evaluate import (
+    check_policy_config, evaluate_setting, load_policy_and_config, with_preference, write_json,
+)
+from navidiff.eval.config_check import check_eval_config
 from navidiff.eval.render import animate_episode, plot_episode
 from navidiff.language import make_parser
 from navidiff.policies.factory import make_policy
@@ -46,9 +49,12 @@ def main(cfg: DictConfig) -> None:
         raise ValueError(f"navigate.episodes={nav.episodes!r}: must be an integer >= 1")
     command = make_parser(cfg.language).parse(str(cfg.command))  # CommandError: what was and was not understood
     env_cfg = to_env_config(cfg.env).validate()
+    check_eval_config(cfg)
     trained = None
     if cfg.checkpoint:
         (policy, trained), name = load_policy_and_config(cfg.checkpoint), Path(cfg.checkpoint).stem
+        for line in check_policy_config(trained, cfg, str(cfg.checkpoint)):  # raises unless allowed
+            warnings.warn(f"eval.allow_config_mismatch=true: {line}", stacklevel=1)
     else:
         policy, name = make_policy(cfg.policy, env_cfg), str(cfg.policy.name)
     pr = env_cfg.preference

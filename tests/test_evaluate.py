@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import subprocess
 import sys
 
@@ -175,3 +176,60 @@ def test_table_orders_methods_and_states_their_training(orca_run, tmp_path):
     # training 100 + 50 and 300 + 70 s: mean 260 over [150, 370]; test 10 and 12 s
     assert "| navidiff | PPO 160k → RLHF + SAC 32k | 2 | 260 [150, 370] | 11 |" in table
     assert "| mine | PPO 8k | 1 | 12 [12, 12] | 10 |" in table and "| orca | not trained | 1 | – | 10 |" in table
+
+
+def test_a_policy_trained_for_another_robot_is_refused_naming_each_field(tmp_path):
+    from omegaconf import OmegaConf
+
+    from navidiff.eval.evaluate import check_policy_config, config_mismatches
+
+    cfg = _cfg("policy=orca")
+    trained = OmegaConf.to_container(_cfg("env.robot.kinematics=unicycle", "env.time_step=0.1", "history=4"),
+                                     resolve=True)
+    lines = config_mismatches(trained, cfg)
+    assert lines == ["env.robot.kinematics='holonomic' here, the policy was trained with env.robot.kinematics='unicycle'",
+                     "env.time_step=0.25 here, the policy was trained with env.time_step=0.1",
+                     "history=6 here, the policy was trained with history=4"]
+    assert config_mismatches(OmegaConf.to_container(cfg, resolve=True), cfg) == []  # its own config fits
+    assert config_mismatches(None, cfg) == []  # a bare module stores nothing to compare
+    older = {"env": {"time_step": 0.25}}  # a file from before a field existed: only what it has is compared
+    assert config_mismatches(older, cfg) == []
+    allowed = _cfg("policy=orca", "eval.allow_config_mismatch=true")
+    assert check_policy_config(trained, allowed, "p.pt") == lines
+    # the recipe refuses at start-up, before any episode
+    torch.save({"policy": _policy(cfg, "orca"), "config": trained}, tmp_path / "unicycle.pt")
+    out = subprocess.run([sys.executable, "recipes/evaluate.py", f"checkpoint={tmp_path / 'unicycle.pt'}", *OVERRIDES,
+                          f"hydra.run.dir={tmp_path / 'run'}"], cwd=REPO_ROOT, capture_output=True, text=True,
+                         timeout=300, env={"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"})
+    assert out.returncode != 0
+    assert f"checkpoint='{tmp_path / 'unicycle.pt'}' does not fit this env: env.robot.kinematics='holonomic' here" in out.stderr
+    assert "eval.allow_config_mismatch=true to evaluate it anyway" in out.stderr
+    assert not (tmp_path / "run" / "metrics.json").exists()
+
+
+@pytest.mark.parametrize("override, message", [
+    ("eval.episodes=0", "eval.episodes=0: must be an integer >= 1"),
+    ("eval.humans=[-1]", "eval.humans=[-1]: must be null (the env's num_humans) or a non-empty list of integers >= 0"),
+    ("eval.humans=[3,40]", "eval.humans=[3, 40]: 40 humans do not fit this env: env.num_humans=40 with env.circle_radius"),
+    ("eval.gamma=1.5", "eval.gamma=1.5: must be a number in (0, 1]"),
+    ("eval.bootstrap=0", "eval.bootstrap=0: must be an integer >= 1"),
+    ("eval.render_episodes=[-2]", "eval.render_episodes=[-2]: must be a list of episode indices >= 0"),
+    ("eval.test_preference=[0.25,5,1]", "eval.test_preference"),
+    ("eval.preferences=all", "eval.preferences='all': allowed: default, grid"),
+    ("eval.gif=maybe", "eval.gif='maybe': must be true or false"),
+])
+def test_eval_fields_fail_at_start_up_naming_the_field(override, message):
+    from navidiff.eval.config_check import check_eval_config
+
+    check_eval_config(_cfg())  # the defaults pass
+    with pytest.raises(ValueError, match=re.escape(message)):
+        check_eval_config(_cfg(override))
+
+
+def test_training_refuses_a_bad_eval_field_before_training(tmp_path):
+    from navidiff.train.pipeline import run_training
+
+    cfg = make_env_config(["experiment=demo", "env=tiny", "eval.episodes=0", f"run_dir={tmp_path}"])
+    with pytest.raises(ValueError, match=re.escape("eval.episodes=0: must be an integer >= 1")):
+        run_training(cfg)
+    assert not (tmp_path / "train.csv").exists()

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import pytest
 
+from navidiff.language import make_parser
 from navidiff.language.parser import CLOSE, GIVE_SPACE, MODERATE, NOT_TOO_CLOSE, SLOW, RuleParser, load_places
 from navidiff.language.schema import DEFAULT_PREFERENCE, Command, CommandError
 from navidiff.sim.config import PreferenceConfig
@@ -183,3 +184,22 @@ def test_place_names_are_normalised_like_the_text() -> None:
     parser = RuleParser({"Zone_One": (1.0, 2.0), "lab-2": (3.0, 4.0)})
     assert parser.parse("go to zone one").place == "zone one"
     assert parser.parse("head to the LAB 2, slowly").goal == (3.0, 4.0)
+
+
+def test_bounds_types_and_number_formats_are_refused_with_the_reason():
+    parser = make_parser()
+    with pytest.raises(CommandError, match=r"goal \(99999999, 0\) is outside the arena: coordinates must lie within "
+                                           r"\+-100 m \(language.max_goal_distance\)"):
+        parser.parse("go to (99999999, 0)")
+    assert parser.parse("go to (100, -100)").goal == (100.0, -100.0)  # the arena's edge is inside
+    with pytest.raises(CommandError, match="a command is text \\(str\\), got int 123"):
+        parser.parse(123)
+    with pytest.raises(CommandError, match="number '1e-300' in scientific notation; write it as a decimal"):
+        parser.parse("keep 1e-300 m from people")
+    with pytest.raises(CommandError, match="'2.5e1'"):
+        parser.parse("go to (2.5e1, 0)")
+    small = make_parser({"backend": "rules", "places": None, "v_pref": 1.0, "max_goal_distance": 5.0})
+    with pytest.raises(CommandError, match=r"goal \(6, 0\) is outside the arena: coordinates must lie within \+-5 m"):
+        small.parse("go to (6, 0)")
+    with pytest.raises(ValueError, match="language.max_goal_distance=-1: must be a positive number"):
+        make_parser({"backend": "rules", "places": None, "max_goal_distance": -1})

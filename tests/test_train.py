@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -301,3 +302,24 @@ def test_bench_train_prints_one_json_line_per_configuration() -> None:
     for r in lines:
         assert r["experiment"] == "navistar" and r["humans"] == 3 and r["encoder"] == "make_mlp_encoder"
         assert r["train_frames_per_s"] > 0 and r["collect_frames_per_s"] > 0 and r["peak_rss_mb"] > 0
+
+
+def test_truncated_or_corrupt_files_name_the_file_and_say_what_to_do(tmp_path):
+    """Every loader of a navidiff file (training checkpoint, policy.pt, Planner, exported program) turns
+    a torn copy into one ValueError naming the path, not a bare UnpicklingError / zip error."""
+    from navidiff.deploy import Planner
+    from navidiff.deploy.export import load_exported
+    from navidiff.eval.evaluate import load_policy
+
+    good = tmp_path / "good.pt"
+    torch.save({"policy": torch.nn.Linear(3, 3).state_dict(), "config": {"a": 1}}, good)
+    data = good.read_bytes()
+    torn, junk = tmp_path / "torn.pt", tmp_path / "junk.pt"
+    torn.write_bytes(data[: len(data) // 2])
+    junk.write_bytes(b"\x80\x04not a pickle at all")
+    loaders = (load_checkpoint, load_policy, Planner.from_checkpoint, load_exported)
+    for path in (torn, junk):
+        for load in loaders:
+            with pytest.raises(ValueError, match=re.escape(str(path)) + r".*\(\d+ bytes\) cannot be read: \w+.*"
+                               "truncated, corrupt or not a torch file; copy it again"):
+                load(path)

@@ -35,6 +35,7 @@ from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
 from navidiff import keys
+from navidiff.files import read_file
 from navidiff.envs.transforms import AGENT_RC_DIM, ROBOT_RC_DIM, hist_key
 from navidiff.models.heads import BoxTanhNormal
 from navidiff.models.mixture import UniformTanhMixture
@@ -189,10 +190,8 @@ class ExportedPolicy:
 def load_exported(path: str | Path) -> ExportedPolicy:
     """Loads `export_policy`'s file (torch only; no Hydra or navidiff config); raises naming a missing path."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"exported policy {str(path)!r}: no such file")
     extra = {META_FILE: ""}
-    program = torch.export.load(path, extra_files=extra)
+    program = read_file(path, "exported policy", loader=lambda p: torch.export.load(p, extra_files=extra))
     if not extra[META_FILE]:
         raise ValueError(f"exported policy {str(path)!r}: no {META_FILE} inside (not written by export_policy)")
     return ExportedPolicy(program.module(), json.loads(extra[META_FILE]))

@@ -33,6 +33,7 @@ from tensordict import TensorDict
 from torch import Tensor
 
 from navidiff import keys
+from navidiff.files import read_file
 from navidiff.deploy.export import ExportedPolicy, export_policy, load_exported, make_example_inputs
 from navidiff.deploy.policy import DeployPolicy, ObservationHistory, make_deploy_policy
 from navidiff.envs.action_frame import robot_to_world
@@ -273,9 +274,7 @@ class Planner:
     def from_checkpoint(cls, path: str | Path, config: Any = None, **kwargs: Any) -> "Planner":
         """From a run's ``policy.pt`` ({"policy", "config"}), or a training ``checkpoint.pt`` (actor rebuilt)."""
         path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"checkpoint {str(path)!r}: no such file")
-        obj = torch.load(path, map_location="cpu", weights_only=False)
+        obj = read_file(path, "checkpoint")
         stored = obj.get("config") if isinstance(obj, Mapping) else None
         config = stored if config is None else config
         if config is None:

@@ -26,7 +26,7 @@ import math
 import subprocess
 import time
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import torch
 from omegaconf import DictConfig, OmegaConf
@@ -34,6 +34,7 @@ from tensordict.nn import TensorDictModule
 from tqdm import tqdm
 
 from navidiff import keys
+from navidiff.files import read_file
 from navidiff.envs.factory import make_env
 from navidiff.eval.metrics import SOCIAL_SCORE_VERSION, per_episode, summarize
 from navidiff.eval.render import animate_episode, bar_chart, plot_episode
@@ -74,9 +75,7 @@ def load_policy(path: str | Path) -> TensorDictModule:
 def load_policy_and_config(path: str | Path) -> tuple[TensorDictModule, dict[str, Any] | None]:
     """`load_policy`'s module and the config stored beside it (a run's ``policy.pt`` holds ``"config"``), or None."""
     path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"checkpoint={str(path)!r}: no such file")
-    obj = torch.load(path, map_location="cpu", weights_only=False)
+    obj = read_file(path, "checkpoint")
     config = obj.get("config") if isinstance(obj, dict) else None
     if isinstance(obj, dict) and "policy" in obj:
         obj = obj["policy"]
@@ -84,6 +83,54 @@ def load_policy_and_config(path: str | Path) -> tuple[TensorDictModule, dict[str
         raise TypeError(f"checkpoint={str(path)!r}: holds {type(obj).__name__}, expected a TensorDictModule "
                         "or a dict with one under 'policy'")
     return obj, config
+
+
+# The fields a trained policy's inputs and outputs are defined by: a policy evaluated where any differs
+# reads its observations or writes its actions in another meaning (a unicycle (v, w) read as (vx, vy) ...).
+POLICY_ENV_FIELDS = ("env.robot.kinematics", "env.time_step", "env.robot.v_pref", "env.robot.max_angular_speed",
+                     "action_frame", "history")
+
+
+_ABSENT = object()
+
+
+def _select(config: Mapping[str, Any], path: str) -> Any:
+    node: Any = config
+    for part in path.split("."):
+        if not isinstance(node, Mapping) or part not in node:
+            return _ABSENT
+        node = node[part]
+    return node
+
+
+def config_mismatches(stored: Mapping[str, Any] | None, cfg: DictConfig) -> list[str]:
+    """The `POLICY_ENV_FIELDS` where a policy's stored training config and ``cfg`` differ, one line each.
+
+    ``max_angular_speed`` counts only for unicycle robots; a field the stored config lacks (older files)
+    is not compared; ``stored=None`` (a bare module) compares nothing.
+    """
+    if stored is None:
+        return []
+    ours = OmegaConf.to_container(cfg, resolve=True)
+    unicycle = "unicycle" in (_select(stored, "env.robot.kinematics"), _select(ours, "env.robot.kinematics"))
+    lines = []
+    for path in POLICY_ENV_FIELDS:
+        if path.endswith("max_angular_speed") and not unicycle:
+            continue
+        theirs, mine = _select(stored, path), _select(ours, path)
+        if theirs is not _ABSENT and theirs != mine:
+            lines.append(f"{path}={mine!r} here, the policy was trained with {path}={theirs!r}")
+    return lines
+
+
+def check_policy_config(stored: Mapping[str, Any] | None, cfg: DictConfig, source: str) -> list[str]:
+    """Raises (or, with ``eval.allow_config_mismatch: true``, returns for a warning) `config_mismatches`."""
+    lines = config_mismatches(stored, cfg)
+    if lines and not cfg.eval.get("allow_config_mismatch", False):
+        raise ValueError(f"checkpoint={source!r} does not fit this env: " + "; ".join(lines)
+                         + ". Set those fields to the policy's values on the command line, or pass "
+                         "eval.allow_config_mismatch=true to evaluate it anyway")
+    return lines
 
 
 def with_preference(cfg: DictConfig, preference: Sequence[float], field: str = "eval.test_preference") -> DictConfig:

@@ -21,7 +21,7 @@ from navidiff.language.schema import COMMAND_SCHEMA, Command, CommandError, plac
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
 BACKENDS = ("rules", "chat")
-_CFG_KEYS = {"_target_", "backend", "places", "v_pref", "chat"}
+_CFG_KEYS = {"_target_", "backend", "places", "v_pref", "max_goal_distance", "chat"}
 _CHAT_KEYS = {"url", "model", "timeout", "api_key_env"}
 
 
@@ -175,7 +175,7 @@ def make_parser(cfg: Any = None) -> RuleParser | ChatBackend:
     places = load_places(_resolve(cfg["places"])) if cfg.get("places") else {}
     v_pref = cfg.get("v_pref", 1.0)
     if backend == "rules":
-        return RuleParser(places, v_pref=v_pref)
+        return RuleParser(places, v_pref=v_pref, max_goal_distance=cfg.get("max_goal_distance", 100.0))
     chat = dict(cfg.get("chat") or {})
     extra = sorted(set(chat) - _CHAT_KEYS)
     if extra:

@@ -180,12 +180,17 @@ class RuleParser:
     Args:
         places: place name -> (x, y) in metres, world frame (aliases are extra names).
         v_pref: the robot's preferred speed in m/s, to turn "at 0.6 m/s" into a fraction.
+        max_goal_distance: m, the arena: a coordinate goal with |x| or |y| beyond it is refused.
     """
 
-    def __init__(self, places: Mapping[str, Sequence[float]] | None = None, v_pref: float = 1.0) -> None:
+    def __init__(self, places: Mapping[str, Sequence[float]] | None = None, v_pref: float = 1.0,
+                 max_goal_distance: float = 100.0) -> None:
         if not (isinstance(v_pref, (int, float)) and math.isfinite(v_pref) and v_pref > 0):
             raise ValueError(f"v_pref: {v_pref!r} must be a positive number (m/s)")
-        self.v_pref = float(v_pref)
+        if not (isinstance(max_goal_distance, (int, float)) and not isinstance(max_goal_distance, bool)
+                and math.isfinite(max_goal_distance) and max_goal_distance > 0):
+            raise ValueError(f"language.max_goal_distance={max_goal_distance!r}: must be a positive number (m)")
+        self.v_pref, self.max_goal = float(v_pref), float(max_goal_distance)
         self.places = {place_key(k): (float(v[0]), float(v[1])) for k, v in (places or {}).items()}
         self._spelled = {_normalize(k): k for k in self.places}  # as the text reads after normalising
         alt = "|".join(r"\s+".join(map(re.escape, n.split())) for n in sorted(self._spelled, key=len, reverse=True))
@@ -198,11 +203,18 @@ class RuleParser:
             CommandError: empty, unknown, ambiguous, contradictory or out-of-range text; its
                 ``understood`` and ``not_understood`` say which parts were parsed and which not.
         """
-        if not isinstance(text, str) or not text.strip():
+        if not isinstance(text, str):
+            raise CommandError(f"a command is text (str), got {type(text).__name__} {text!r}")
+        if not text.strip():
             raise CommandError("empty command: say where to go and/or how (distance, side, speed)")
-        cut = _Cutter(_normalize(text))
+        normalized = _normalize(text)
+        sci = re.search(r"(?<![a-z])\d+(?:\.\d*)?e[+-]?\d+", normalized)
+        if sci:
+            raise CommandError(f"cannot parse {text!r}: number {sci[0]!r} in scientific notation; "
+                               "write it as a decimal (e.g. 0.5 m, (3, -2))", {}, [sci[0]])
+        cut = _Cutter(normalized)
         for pattern in _COORDS:  # a goal leaves "@": "close" right before it is not "close to people"
-            cut(pattern, lambda m: ("goal", ((float(m["x"]), float(m["y"])), None)), "@")
+            cut(pattern, self._goal, "@")
         cut.residual = re.sub(r"[=:]", " ", cut.residual)
         cut(_MPS, self._metres_per_second)
         cut(_PERCENT, lambda m: _speed(float(m["v"]) / 100.0, "above 0 up to 100 percent"))
@@ -218,6 +230,13 @@ class RuleParser:
             else:
                 cut(pattern, lambda m, f=field, v=value: (f, v))
         return self._finish(text, cut.residual, cut.found, cut.rejected)
+
+    def _goal(self, m: re.Match[str]) -> tuple[str, tuple[tuple[float, float], None]] | str:
+        x, y = float(m["x"]), float(m["y"])
+        if not (abs(x) <= self.max_goal and abs(y) <= self.max_goal):
+            return (f"goal ({m['x']}, {m['y']}) is outside the arena: coordinates must lie within "
+                    f"+-{self.max_goal:g} m (language.max_goal_distance)")
+        return "goal", ((x, y), None)
 
     def _place(self, spelled: str) -> tuple[str, tuple[tuple[float, float], str]]:
         name = self._spelled[spelled]

@@ -18,7 +18,9 @@ from typing import Any, Mapping
 
 import torch
 
-__all__ = ["CHECKPOINT_KEYS", "CHECKPOINT_VERSION", "atomic_save", "load_checkpoint", "warm_start"]
+from navidiff.files import read_file
+
+__all__ = ["CHECKPOINT_KEYS", "CHECKPOINT_VERSION", "atomic_save", "load_checkpoint", "read_file", "warm_start"]
 
 CHECKPOINT_KEYS = (
     "actor", "critic", "optimizer", "iteration", "frames", "torch_rng", "env_rng", "sampler_rng",
@@ -41,11 +43,9 @@ def atomic_save(obj: Any, path: str | Path) -> Path:
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Loads a training checkpoint; raises naming the path when missing or not a navidiff checkpoint."""
+    """Loads a training checkpoint; raises naming the path when missing, unreadable or not a navidiff checkpoint."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint {str(path)!r}: no such file")
-    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    ckpt = read_file(path, "checkpoint")
     missing = [k for k in CHECKPOINT_KEYS if not isinstance(ckpt, Mapping) or k not in ckpt]
     if missing:
         raise ValueError(f"checkpoint {str(path)!r}: not a navidiff training checkpoint (missing {missing})")

@@ -58,6 +58,9 @@ def run_training(cfg: DictConfig) -> dict[str, Any]:
     name = cfg.algo.get("name")
     if name not in ALGORITHMS:
         raise ValueError(f"algo.name={name!r}: unknown algorithm; allowed: {', '.join(ALGORITHMS)}")
+    from navidiff.eval.config_check import check_eval_config
+
+    check_eval_config(cfg)  # the final evaluation's fields fail now, not after the training
     if name == "ppo":
         from navidiff.train.on_policy import run_ppo
 
