@@ -49,7 +49,7 @@ def main(cfg: DictConfig) -> None:
         raise ValueError(f"navigate.episodes={nav.episodes!r}: must be an integer >= 1")
     command = make_parser(cfg.language).parse(str(cfg.command))  # CommandError: what was and was not understood
     env_cfg = to_env_config(cfg.env).validate()
-    check_eval_config(cfg)
+    check_eval_config(cfg, settings=False)  # navigate runs env.num_humans, not eval.humans
     trained = None
     if cfg.checkpoint:
         (policy, trained), name = load_policy_and_config(cfg.checkpoint), Path(cfg.checkpoint).stem

@@ -5,7 +5,6 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra.errors import ConfigCompositionException
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -21,13 +20,9 @@ OPTIONS = {g: sorted(p.stem for p in (CONF / g).glob("*.yaml")) for g in ("encod
 
 
 def _cfg(*overrides: str, encoder: str = "mlp", actor: str = "gaussian", critic: str = "value") -> DictConfig:
-    """Root config on env=tiny; works whether or not conf/config.yaml lists the model groups."""
+    """Root config on env=tiny with the given model groups (conf/config.yaml lists all three)."""
     groups = [f"model/encoder={encoder}", f"model/actor={actor}", f"model/critic={critic}"]
-    base = ["env=tiny", "batch_size=4", *overrides]
-    try:
-        return make_env_config(base + groups)
-    except ConfigCompositionException:
-        return make_env_config(base + ["+" + g for g in groups])
+    return make_env_config(["env=tiny", "batch_size=4", *overrides, *groups])
 
 
 def _setup(*overrides: str, encoder: str = "mlp") -> tuple:

@@ -60,11 +60,13 @@ def test_one_step_matches_rvo2(recorded):
     within_1e2 = (err <= 1e-2).double().mean().item()
     print(f"\n{name}: {err.numel()} agent-steps, median {q[0]:.3g}, q99 {q[1]:.3g}, "
           f"q99.9 {q[2]:.3g}, max {err.max():.3g}, within 1e-4 {within_1e4:.5f}, within 1e-2 {within_1e2:.5f}")
-    # RVO2 computes in float32: 1e-6 m of input noise alone moves v[t+1] by ~1e-4 at q99.9
-    # (single_step_sensitivity in the JSON), so these are the tightest honest bounds.
-    assert q[0] < 1e-6
-    assert within_1e4 >= 0.99
-    assert within_1e2 >= 0.999
+    # RVO2 computes in float32: 1e-6 m of input noise alone moves v[t+1] by ~1e-4 at q99.9. Measured
+    # (float64, both recordings): median 2.3e-8 / 2.4e-8, within 1e-4 0.99990 / 0.99996, within 1e-2
+    # 0.99998 / 1.0 (2 of 88,200 agent-steps above 1e-2, each RVO2's own float32 sensitivity:
+    # tests/test_orca_pyrvo.py::test_recorded_cases_above_1e2_are_rvo2_float32_sensitivity).
+    assert q[0] < 1e-7
+    assert within_1e4 >= 0.9998
+    assert within_1e2 >= 0.99995
 
 
 def test_neighbour_counts_match_rvo2(recorded):

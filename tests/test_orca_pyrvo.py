@@ -15,6 +15,7 @@ import torch
 
 from conftest import shared_data_path
 from navidiff.sim.orca import orca_step
+from test_orca import _load
 
 
 def _rvo2_step(pos, vel, pref, radius, max_speed, *, neighbor_dist, max_neighbors, time_horizon, dt):
@@ -102,3 +103,25 @@ def test_random_scenes_match_rvo2(params):
     assert q[0] < 1e-6
     assert (err <= 1e-4).mean() >= 0.99
     assert (err <= 1e-2).mean() >= 0.999
+
+
+@pytest.mark.parametrize("name", ["orca_vectors", "orca_vectors_randattr"])
+def test_recorded_cases_above_1e2_are_rvo2_float32_sensitivity(name):
+    """Every recorded agent-step where the float64 step differs from RVO2 by more than 1e-2 is one where
+    RVO2 itself jumps by a comparable amount when the positions are nudged by 1e-6 m."""
+    case = _load(name)
+    args = [case[k] for k in ("positions", "velocities", "pref_velocities", "radius", "max_speed", "mask")]
+    out = orca_step(*args, **case["kw"])
+    err = (out - case["target"]).abs().amax(-1).masked_fill(~case["mask"], 0.0)
+    rows, agents = (err > 1e-2).nonzero(as_tuple=True)
+    assert len(rows) <= 4  # measured: 2 in orca_vectors, 0 in orca_vectors_randattr
+    rng = np.random.default_rng(0)
+    kw = case["kw"]
+    for r, i in zip(rows.tolist(), agents.tolist()):
+        k = int(case["mask"][r].sum())  # real agents form a prefix of the slots
+        scene = [a[r, :k].numpy() for a in args[:5]]
+        ref = _rvo2_step(*scene, **kw)
+        np.testing.assert_allclose(ref[i], case["target"][r, i].numpy(), atol=1e-6)  # pyrvo replays the record
+        moved = max(np.abs(_rvo2_step(scene[0] + rng.uniform(-1e-6, 1e-6, (k, 2)), *scene[1:], **kw)[i] - ref[i]).max()
+                    for _ in range(20))
+        assert moved > 0.1 * float(err[r, i]), f"row {r} agent {i}: error {float(err[r, i]):.3g}, RVO2 moved {moved:.3g}"

@@ -288,3 +288,106 @@ def test_command_text_sets_goal_and_preference_and_warns(gaussian, tmp_path) -> 
     exported = Planner.from_exported(ph.export(tmp_path / "ph.pt2"))
     assert reads_preference(exported.policy) is True and exported.settings.trained_preference == (
         (0.2, 0.6), (-1, 0, 1), (0.5, 1.0))
+
+
+def _fake_ros(script):
+    """Minimal stand-ins for rclpy and the message packages the node imports; ``rclpy.spin(node)`` runs
+    ``script(node)`` instead of an executor. Returns the modules to put in ``sys.modules``."""
+    import types
+    from types import SimpleNamespace as NS
+
+    def msg(**fields):
+        return lambda: NS(**{k: v() if callable(v) else v for k, v in fields.items()})
+
+    vec = msg(x=0.0, y=0.0, z=0.0)
+    twist = msg(linear=vec, angular=vec)
+    stamp = msg(sec=0, nanosec=0)
+
+    class Node:
+        def __init__(self, name):
+            self.name, self.subs, self.timers, self.published, self.logs = name, {}, [], [], []
+
+        def create_subscription(self, kind, topic, callback, depth):
+            self.subs[topic] = callback
+
+        def create_publisher(self, kind, topic, depth):
+            return NS(publish=self.published.append)
+
+        def create_timer(self, period, callback):
+            self.timers.append(callback)
+
+        def get_logger(self):
+            return NS(info=lambda m: self.logs.append(("info", m)), warning=lambda m: self.logs.append(("warning", m)),
+                      error=lambda m: self.logs.append(("error", m)))
+
+        def destroy_node(self):
+            pass
+
+    rclpy = types.ModuleType("rclpy")
+    rclpy.init, rclpy.shutdown, rclpy.spin = (lambda: None), (lambda: None), script
+    node_mod = types.ModuleType("rclpy.node")
+    node_mod.Node = Node
+    geo = types.ModuleType("geometry_msgs.msg")
+    geo.Twist, geo.PoseArray, geo.PoseStamped = twist, msg(header=msg(stamp=stamp), poses=list), msg(pose=msg(position=vec))
+    nav = types.ModuleType("nav_msgs.msg")
+    nav.Odometry = msg(pose=msg(pose=msg(position=vec, orientation=msg(x=0.0, y=0.0, z=0.0, w=1.0))),
+                       twist=msg(twist=twist))
+    std = types.ModuleType("std_msgs.msg")
+    std.String = msg(data="")
+    mods = {"rclpy": rclpy, "rclpy.node": node_mod, "geometry_msgs": types.ModuleType("geometry_msgs"),
+            "geometry_msgs.msg": geo, "nav_msgs": types.ModuleType("nav_msgs"), "nav_msgs.msg": nav,
+            "std_msgs": types.ModuleType("std_msgs"), "std_msgs.msg": std}
+    return mods, NS(geo=geo, nav=nav, std=std)
+
+
+def test_ros2_node_turns_messages_into_twists_and_publishes_zero_on_bad_input(gaussian, tmp_path, monkeypatch) -> None:
+    """recipes/ros2_planner_node.py's main() against a fake rclpy: odometry, a goal and people in, a
+    non-zero Twist out that equals Planner.act's command in the robot frame; a NaN detection gives a zero
+    Twist and an error log; an unparsable command is logged and ignored; the node stops the robot on exit."""
+    import importlib.util
+    from types import SimpleNamespace as NS
+
+    policy, config = gaussian
+    torch.save({"policy": policy, "config": config}, tmp_path / "policy.pt")
+    seen = {}
+
+    def script(node):
+        m = seen["msgs"]
+        odom = m.nav.Odometry()
+        odom.pose.pose.position.x, odom.pose.pose.position.y = -1.0, 0.0
+        node.subs["/odom"](odom)
+        goal = m.geo.PoseStamped()
+        goal.pose.position.x, goal.pose.position.y = 2.0, 0.0
+        node.subs["/goal_pose"](goal)
+        people = m.geo.PoseArray()
+        people.poses = [NS(position=NS(x=0.5, y=0.3, z=0.0))]
+        node.subs["/people"](people)
+        node.timers[0]()  # one control step
+        seen["first"] = node.published[-1]
+        node.subs["/navidiff/command"](NS(data="go to the moon"))  # refused, logged, nothing changes
+        people.poses = [NS(position=NS(x=float("nan"), y=0.3, z=0.0))]
+        node.subs["/people"](people)
+        node.timers[0]()
+        seen["bad"], seen["logs"], seen["node"] = node.published[-1], list(node.logs), node
+
+    mods, seen["msgs"] = _fake_ros(script)
+    for name, mod in mods.items():
+        monkeypatch.setitem(sys.modules, name, mod)
+    spec = importlib.util.spec_from_file_location("ros2_node", REPO_ROOT / "recipes" / "ros2_planner_node.py")
+    node_mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(node_mod)
+    node_mod.main(["--checkpoint", str(tmp_path / "policy.pt")])
+
+    planner = Planner.from_checkpoint(tmp_path / "policy.pt")  # the same first step, by hand
+    vx, vy = planner.act({"px": -1.0, "py": 0.0, "vx": 0.0, "vy": 0.0, "theta": 0.0},
+                         np.array([[0.5, 0.3, 0.0, 0.0]]), (2.0, 0.0))
+    first = seen["first"]
+    assert abs(first.linear.x) + abs(first.linear.y) > 1e-3  # the robot is told to move
+    np.testing.assert_allclose([first.linear.x, first.linear.y], [vx, vy], atol=1e-5)  # yaw 0: frames coincide
+    bad = seen["bad"]
+    assert (bad.linear.x, bad.linear.y, bad.angular.z) == (0.0, 0.0, 0.0)
+    levels = [level for level, _ in seen["logs"]]
+    assert "warning" in levels and any("moon" in m for _, m in seen["logs"])
+    assert any(level == "error" and "publishing zero velocity" in m for level, m in seen["logs"])
+    last = seen["node"].published[-1]  # published in main()'s finally: stop on the way out
+    assert (last.linear.x, last.linear.y, last.angular.z) == (0.0, 0.0, 0.0)

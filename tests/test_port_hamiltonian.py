@@ -71,9 +71,13 @@ def test_R_symmetric_psd_and_zero_on_padded_agents() -> None:
     assert torch.linalg.eigvalsh(r).min() >= -1e-10
     pad = (~_slots(x["mask"])).unsqueeze(-1).expand_as(r)
     assert r[pad].abs().max() == 0 and r.transpose(1, 2)[pad].abs().max() == 0  # padded rows and columns
-    # q-rows and q-columns are never damped (lambda_q = 0), some p-rows are
-    q_rows = torch.tensor([0, 1, 0, 0], dtype=torch.bool).repeat(M)
+    # q-rows and q-columns (both coordinates, layout [qx, qy, px, py] per agent) are never damped
+    # (lambda_q = 0); the p-block of every real agent is
+    q_rows = torch.tensor([1, 1, 0, 0], dtype=torch.bool).repeat(M)
     assert r[:, q_rows].abs().max() == 0 and r[:, :, q_rows].abs().max() == 0
+    p_diag = torch.diagonal(r, dim1=1, dim2=2)[:, ~q_rows]  # (B, 2M): pxx, pyy of each agent
+    real_p = x["mask"].repeat_interleave(2, dim=-1)
+    assert (p_diag[real_p] > 0).all() and (p_diag[~real_p] == 0).all()
     assert torch.linalg.eigvalsh(r).max() > 0.1
 
 

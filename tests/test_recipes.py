@@ -122,3 +122,60 @@ def test_train_cfg_job_and_info_compose_every_experiment():
         assert "algo" in cfg and "env" in cfg and cfg["env"]["orca"]["backend"] == "auto"
     info = _run("recipes/train.py", "experiment=navistar", "--info", "config")
     assert "experiment_name: navistar" in info.stdout
+
+
+def test_bench_planner_prints_machine_then_one_line_per_crowd_and_mode():
+    out = _run("recipes/bench_planner.py", "--people", "2", "4", "--calls", "12", "--warmup", "2", "--episode", "5",
+               "--modes", "eager", "exported", "--override", "model.encoder.d_model=16")
+    lines = [json.loads(line) for line in out.stdout.strip().splitlines()]
+    assert lines[0]["cpu"] == cpu_model() and lines[0]["threads"] == 1 and "load_average" in lines[0]
+    rows = lines[1:]
+    assert [(r["people"], r["mode"]) for r in rows] == [(2, "eager"), (2, "exported"), (4, "eager"), (4, "exported")]
+    for r in rows:
+        assert r["calls"] == 12 and r["policy"] == "navistar" and r["slots"] >= r["people"]
+        assert 0 < r["p50_ms"] <= r["p99_ms"] <= r["max_ms"] and r["p50_ms"] <= r["max_ms"]
+
+
+def test_bench_inference_prints_one_line_per_experiment_and_batch():
+    out = _run("recipes/bench_inference.py", "--experiments", "navistar", "navidiff", "--batch", "2", "8",
+               "--humans", "3", "--repeats", "2")
+    rows = [json.loads(line) for line in out.stdout.strip().splitlines()]
+    assert [(r["experiment"], r["batch"]) for r in rows] == [("navistar", 2), ("navistar", 8), ("navidiff", 2),
+                                                             ("navidiff", 8)]
+    for r in rows:
+        assert r["humans"] == 3 and r["repeats"] == 2 and r["cpu"] == cpu_model()
+        assert 0 < r["ms_per_batch_median"] <= r["ms_per_batch_p90"]
+        assert abs(r["us_per_env"] - 1e3 * r["ms_per_batch_median"] / r["batch"]) < 0.02 * r["us_per_env"] + 0.01
+
+
+def test_label_recipe_serves_answers_one_query_over_http_and_stops_on_ctrl_c(tmp_path):
+    """recipes/label.py's main(): demo queries, the server up on a free port, one query fetched and answered
+    over HTTP (stored as a human label), then SIGINT stops it cleanly."""
+    import signal
+    import sqlite3
+    import urllib.request
+
+    store = tmp_path / "labels.sqlite"
+    proc = subprocess.Popen([sys.executable, "recipes/label.py", "--store", str(store), "--make-demo-queries", "2",
+                             "--port", "0", "--quiet"], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env={"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"})
+    try:
+        assert proc.stdout.readline().startswith(f"added 2 demo queries to {store}")
+        line = proc.stdout.readline()
+        assert line.startswith("labelling page: http://127.0.0.1:"), line
+        url = line.split()[2].rstrip("/")
+        query = json.loads(urllib.request.urlopen(f"{url}/api/query", timeout=30).read())
+        assert query["remaining"] == 2 and len(query["left"]) == len(query["right"]) > 0
+        body = json.dumps({"query_id": query["query_id"], "choice": "right", "annotator": "ada"}).encode()
+        req = urllib.request.Request(f"{url}/api/answer", data=body, headers={"Content-Type": "application/json"})
+        reply = json.loads(urllib.request.urlopen(req, timeout=30).read())
+        assert reply["answered"] == query["query_id"] and reply["remaining"] == 1
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+        assert proc.returncode == 0 and "stopped" in out, err[-2000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    with sqlite3.connect(store) as db:
+        rows = db.execute("SELECT query_id, pref, teacher FROM labels").fetchall()
+    assert rows == [(query["query_id"], 1.0, "human:ada")]

@@ -154,3 +154,32 @@ def test_human_teacher_round_without_answers_says_so(tmp_path, monkeypatch) -> N
     with pytest.warns(RuntimeWarning, match=r"no labels arrived within algo.human_wait_s=1 s \(teacher=human\)"):
         feedback.maybe_update(80, buffer)
     feedback.store.close()
+
+
+def test_sigkilled_rlhf_stage_resumes_weights_optimizers_buffer_and_feedback(tmp_path) -> None:
+    """The RLHF + SAC stage SIGKILLed mid-run: the same command restores exactly the checkpointed actor,
+    Q-networks, loss (alpha), optimizers, RNG, replay buffer and feedback state (their digest)."""
+    import shutil
+    import subprocess
+    import sys
+
+    from navidiff.train.checkpoint import state_digest
+    from test_train import _kill_when_checkpointed, _restored_digest
+
+    run = tmp_path / "run"
+    args = [*TINY, "algo.total_frames=40000", "train.checkpoint_every=1", "train.final_eval=false", "train.eval_every=0",
+            "threads=1", f"run_dir={run}"]
+    cmd = [sys.executable, "recipes/train.py", *args]
+    _kill_when_checkpointed(cmd, run / "checkpoint.pt", 6)  # past the first feedback round (seed_frames 200)
+    shutil.copy(run / "checkpoint.pt", tmp_path / "killed.pt")
+    ck = load_checkpoint(tmp_path / "killed.pt")
+    assert ck["feedback"]["trained"] and len(ck["buffer"]) == ck["frames"]
+    state = ("iteration", "frames", "updates", "best_success", "seconds", "wall_seconds", "logger")
+    expected = state_digest(actor=ck["actor"], critic=ck["critic"], loss=ck["loss"], optimizer=ck["optimizer"],
+                            torch_rng=ck["torch_rng"], env_rng=ck["env_rng"], buffer=ck["buffer"],
+                            feedback=ck["feedback"], **{k: ck[k] for k in state})
+    out = subprocess.run([*cmd, "train.max_iterations=1"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=300,
+                         env={"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"})
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert _restored_digest(out.stdout, run / "checkpoint.pt") == expected
+    assert load_checkpoint(run / "checkpoint.pt")["iteration"] == ck["iteration"] + 1

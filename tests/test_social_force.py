@@ -40,8 +40,8 @@ def test_matches_dsrnn_rollouts(shared_data) -> None:
         assert torch.all(v[~mask] == 0)
     print(f"DSRNN social force, {steps} steps x {mask.shape[0]} scenarios: "
           f"max |dp| = {err_p:.3e}, max |dv| = {err_v:.3e}")
-    # DSRNN computes in float64 numpy; only summation order differs, so errors are ~1e-13
-    assert err_p < 1e-9 and err_v < 1e-9
+    # DSRNN computes in float64 numpy; only summation order differs: measured max 4e-14
+    assert err_p < 1e-12 and err_v < 1e-12
 
 
 def test_two_agents_by_hand() -> None:

@@ -22,7 +22,7 @@ from navidiff.eval.rollout import rollout_events
 from navidiff.models.factory import make_eps_aux_loss
 from navidiff.objectives.ppo import frames_per_batch
 from navidiff.deploy import ObservationHistory, make_deploy_policy
-from navidiff.train.checkpoint import atomic_save, load_checkpoint, warm_start
+from navidiff.train.checkpoint import atomic_save, load_checkpoint, state_digest, warm_start
 from navidiff.train.logging import CSVWriter, make_logger
 from navidiff.models.factory import actor_encoder
 from navidiff.train.loop import VALIDATION_SEED_BASE, make_models, make_train_env, final_policy_file, validation_seed
@@ -215,7 +215,8 @@ def test_train_recipe_smoke_kill_and_resume(tmp_path) -> None:
     assert [(r["iteration"], r["frames"]) for r in rows] == [("1", "40"), ("2", "80"), ("3", "120"), ("4", "160")]
     ckpt = load_checkpoint(run / "checkpoint.pt")
     assert (ckpt["iteration"], ckpt["frames"]) == (4, 160)
-    assert float(rows[1]["val_success_rate"]) >= 0 and rows[2]["val_success_rate"] == ""
+    val = float(rows[1]["val_success_rate"])  # validated at iteration 2 on train.eval_episodes=4 episodes
+    assert 0 <= val <= 1 and abs(4 * val - round(4 * val)) < 1e-9 and rows[2]["val_success_rate"] == ""
     assert sum(float(r["episodes"]) for r in rows) > 0 and any(r["success_rate"] != "" for r in rows)
     for col in ("fps", "episodes", "loss_objective", "loss_critic", "kl_approx", "clip_fraction", "grad_norm"):
         assert all(r[col] != "" for r in rows), col
@@ -323,3 +324,63 @@ def test_truncated_or_corrupt_files_name_the_file_and_say_what_to_do(tmp_path):
             with pytest.raises(ValueError, match=re.escape(str(path)) + r".*\(\d+ bytes\) cannot be read: \w+.*"
                                "truncated, corrupt or not a torch file; copy it again"):
                 load(path)
+
+
+def _kill_when_checkpointed(cmd: list[str], ckpt: Path, iteration: int, timeout: float = 240.0) -> None:
+    """Starts ``cmd``, SIGKILLs it as soon as ``ckpt`` holds at least ``iteration`` (mid-run, no clean stop)."""
+    import signal
+    import time
+
+    proc = subprocess.Popen(cmd, cwd=REPO_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env={"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"})
+    t0 = time.monotonic()
+    try:
+        while time.monotonic() - t0 < timeout:
+            if proc.poll() is not None:
+                raise AssertionError(f"finished before it could be killed: {proc.stderr.read()[-2000:]}")
+            if ckpt.exists() and load_checkpoint(ckpt)["iteration"] >= iteration:
+                proc.send_signal(signal.SIGKILL)
+                proc.wait(timeout=30)
+                assert proc.returncode == -signal.SIGKILL
+                return
+            time.sleep(0.05)
+        raise AssertionError(f"no checkpoint with iteration >= {iteration} within {timeout} s")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def _restored_digest(stdout: str, ckpt: Path) -> str:
+    """The digest the run printed after restoring ``ckpt`` (a pipeline resumes each stage's own checkpoint)."""
+    found = re.findall(rf"resumed {re.escape(str(ckpt))} at iteration \d+ \(\d+ frames\); restored state digest "
+                       r"([0-9a-f]{16})", stdout)
+    assert len(found) == 1, stdout[-2000:]
+    return found[0]
+
+
+PPO_STATE = ("iteration", "frames", "best_success", "seconds", "wall_seconds", "logger")
+
+
+def test_sigkilled_ppo_run_resumes_exactly_the_checkpointed_state(tmp_path) -> None:
+    """SIGKILL mid-run, then the same command: the live weights, optimizer, RNG states and counters after
+    the restore hash to the checkpoint the kill left (deleting any restore line changes the digest)."""
+    import shutil
+
+    run = tmp_path / "run"
+    args = ["env=tiny", "model/encoder=mlp", "algo.num_envs=4", "algo.rollout_steps=10", "algo.total_frames=20000",
+            "train.checkpoint_every=1", "train.eval_every=0", "train.progress=false", "train.final_eval=false",
+            "threads=1", f"run_dir={run}"]
+    _kill_when_checkpointed([sys.executable, "recipes/train.py", *args], run / "checkpoint.pt", 3)
+    shutil.copy(run / "checkpoint.pt", tmp_path / "killed.pt")
+    ck = load_checkpoint(tmp_path / "killed.pt")
+    expected = state_digest(actor=ck["actor"], critic=ck["critic"], optimizer=ck["optimizer"],
+                            torch_rng=ck["torch_rng"], env_rng=ck["env_rng"], sampler_rng=ck["sampler_rng"],
+                            **{k: ck[k] for k in PPO_STATE})
+    assert ck["optimizer"]["state"]  # Adam moments exist: the optimizer state is part of what is checked
+    out = subprocess.run([sys.executable, "recipes/train.py", *args, "train.max_iterations=1"], cwd=REPO_ROOT,
+                         capture_output=True, text=True, timeout=300, env={"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"})
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert _restored_digest(out.stdout, run / "checkpoint.pt") == expected
+    rows = _csv(run)
+    assert [int(r["iteration"]) for r in rows] == list(range(1, ck["iteration"] + 2))  # the rows after it were dropped
+    assert load_checkpoint(run / "checkpoint.pt")["iteration"] == ck["iteration"] + 1

@@ -23,8 +23,12 @@ def _is_int(v: Any) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
 
-def check_eval_config(cfg: DictConfig) -> None:
-    """Raises one ValueError listing every bad ``cfg.eval`` field (and human count that the env cannot hold)."""
+def check_eval_config(cfg: DictConfig, settings: bool = True) -> None:
+    """Raises one ValueError listing every bad ``cfg.eval`` field (and human count that the env cannot hold).
+
+    ``settings=False`` skips the check of each ``eval.humans`` count against the env's geometry (a
+    training without final evaluation uses ``eval.*`` for its validation metrics only).
+    """
     ev = OmegaConf.to_container(cfg.eval, resolve=True)
     errors: list[str] = []
 
@@ -37,7 +41,7 @@ def check_eval_config(cfg: DictConfig) -> None:
     if humans is not None:
         if not isinstance(humans, list) or not humans or not all(_is_int(h) and h >= 0 for h in humans):
             fail("humans", humans, "must be null (the env's num_humans) or a non-empty list of integers >= 0")
-        else:
+        elif settings:
             env = OmegaConf.to_container(cfg.env, resolve=True)
             for h in humans:
                 try:

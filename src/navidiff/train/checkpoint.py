@@ -12,6 +12,7 @@ The deployable ``policy.pt`` is `navidiff.deploy.DeployPolicy`; the action frame
 """
 from __future__ import annotations
 
+import hashlib
 import os
 from pathlib import Path
 from typing import Any, Mapping
@@ -20,7 +21,8 @@ import torch
 
 from navidiff.files import read_file
 
-__all__ = ["CHECKPOINT_KEYS", "CHECKPOINT_VERSION", "atomic_save", "load_checkpoint", "read_file", "warm_start"]
+__all__ = ["CHECKPOINT_KEYS", "CHECKPOINT_VERSION", "atomic_save", "load_checkpoint", "read_file", "state_digest",
+           "warm_start"]
 
 CHECKPOINT_KEYS = (
     "actor", "critic", "optimizer", "iteration", "frames", "torch_rng", "env_rng", "sampler_rng",
@@ -40,6 +42,33 @@ def atomic_save(obj: Any, path: str | Path) -> Path:
         os.fsync(f.fileno())
     os.replace(tmp, path)
     return path
+
+
+def _feed(h: Any, obj: Any) -> None:
+    if isinstance(obj, torch.Tensor):
+        t = obj.detach().cpu().contiguous()
+        h.update(f"T{t.dtype}{tuple(t.shape)}".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    elif isinstance(obj, Mapping) or hasattr(obj, "items") and hasattr(obj, "keys"):
+        items = obj.items(True, True) if hasattr(obj, "batch_size") else obj.items()  # a TensorDict: its leaves
+        for k, v in sorted(items, key=lambda kv: str(kv[0])):
+            h.update(f"K{k}".encode())
+            _feed(h, v)
+    elif isinstance(obj, (list, tuple)):
+        h.update(f"L{len(obj)}".encode())
+        for v in obj:
+            _feed(h, v)
+    else:
+        h.update(f"V{obj!r}".encode())
+
+
+def state_digest(**parts: Any) -> str:
+    """SHA-256 (first 16 hex digits) of nested state: state dicts, optimizer states, RNG states, a replay
+    buffer's TensorDict. A resumed run prints the digest of its live objects after restoring them, so a
+    test (or a user) can check it against the digest of the ``checkpoint.pt`` it resumed from."""
+    h = hashlib.sha256()
+    _feed(h, parts)
+    return h.hexdigest()[:16]
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:

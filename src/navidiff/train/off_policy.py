@@ -40,7 +40,7 @@ from navidiff.envs.factory import apply_threads
 from navidiff.models.factory import encoder_in_keys, make_encoder, observation_sizes
 from navidiff.models.condition import PREFERENCE_DIM
 from navidiff.models.heads import make_mlp
-from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, warm_start
+from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, state_digest, warm_start
 from navidiff.train.logging import make_logger
 from navidiff.train.loop import (
     check_seed, checkpoint_or_stop, episode_stats, finish, load_resumable, log_iteration, make_models,
@@ -198,6 +198,12 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
         if feedback is not None:
             feedback.load_state_dict(ckpt["feedback"])
         state = {k: ckpt[k] for k in state}
+        digest = state_digest(actor=actor.state_dict(), critic=qvalue.state_dict(), loss=loss.state_dict(),
+                              optimizer={k: o.state_dict() for k, o in optims.items()}, torch_rng=torch.get_rng_state(),
+                              env_rng=env.base_env.get_rng_state(), buffer=buffer[:] if len(buffer) else None,
+                              feedback=feedback.state_dict() if feedback is not None else None, **state)
+        print(f"resumed {ckpt_path} at iteration {state['iteration']} ({state['frames']} frames); "
+              f"restored state digest {digest}", flush=True)
     elif algo.get("init_from"):
         src = warm_start(str(algo.init_from), {"actor": actor})
         print(f"SAC: actor from {algo.init_from} ({int(src['frames'])} frames); Q-networks, alpha and "

@@ -35,7 +35,7 @@ from navidiff.deploy.policy import make_deploy_policy
 from navidiff.envs.factory import apply_threads
 from navidiff.objectives.ppo import check_algo, frames_per_batch, normalize_advantage
 from navidiff.models.factory import make_eps_aux_loss
-from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, warm_start
+from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, state_digest, warm_start
 from navidiff.train.logging import make_logger
 from navidiff.train.loop import (
     check_seed, checkpoint_or_stop, episode_stats, finish, load_resumable, log_iteration, make_models,
@@ -126,6 +126,11 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
         env.base_env.set_rng_state(ckpt["env_rng"])
         sampler.set_state(ckpt["sampler_rng"])
         state = {k: ckpt[k] for k in state}
+        digest = state_digest(actor=actor.state_dict(), critic=critic.state_dict(), optimizer=optim.state_dict(),
+                              torch_rng=torch.get_rng_state(), env_rng=env.base_env.get_rng_state(),
+                              sampler_rng=sampler.get_state(), **state)
+        print(f"resumed {ckpt_path} at iteration {state['iteration']} ({state['frames']} frames); "
+              f"restored state digest {digest}", flush=True)
     elif tr.get("init_from"):
         src = warm_start(str(tr.init_from), {"actor": actor, "critic": critic})
         print(f"warm start: actor and critic from {tr.init_from} ({int(src['frames'])} frames, "

@@ -60,7 +60,7 @@ def run_training(cfg: DictConfig) -> dict[str, Any]:
         raise ValueError(f"algo.name={name!r}: unknown algorithm; allowed: {', '.join(ALGORITHMS)}")
     from navidiff.eval.config_check import check_eval_config
 
-    check_eval_config(cfg)  # the final evaluation's fields fail now, not after the training
+    check_eval_config(cfg, settings=bool(cfg.train.get("final_eval", True)))  # now, not after the training
     if name == "ppo":
         from navidiff.train.on_policy import run_ppo
 

@@ -1,0 +1,50 @@
+"""Drift detector: the ORCA and social-force robots on 100 fixed test episodes give the recorded outcomes.
+
+The counts were recorded on 2026-12-18 (torch 2.13.0+cpu, numba 0.68.1) with the default config
+(env=navistar, `eval.test_preference` aside: this calls `evaluate_setting` directly). Any change to the
+simulator, the scenes, the test seeds, ORCA, social force or the robots' policies that changes one
+episode's outcome changes a count. float64 runs agree between the ORCA backends; in float32 the two
+backends round differently and the chaotic crowd amplifies it (social force at 10 humans: 83 vs 82
+successes), so float32 is pinned for the default backend only. If a change is intended, rerun
+`_outcomes` and record the new counts with the reason in the commit message.
+"""
+from __future__ import annotations
+
+import pytest
+
+from navidiff.envs import make_env_config
+from navidiff.envs.factory import to_env_config
+from navidiff.eval.evaluate import evaluate_setting
+from navidiff.policies import make_policy
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+# (dtype, policy) -> {humans: (successes, collisions, timeouts)} over 100 test episodes
+RECORDED = {
+    ("float32", "orca"): {5: (56, 44, 0), 10: (52, 48, 0)},
+    ("float32", "social_force"): {5: (85, 15, 0), 10: (83, 17, 0)},
+    ("float64", "orca"): {5: (53, 47, 0), 10: (45, 55, 0)},
+    ("float64", "social_force"): {5: (88, 12, 0), 10: (80, 20, 0)},
+}
+
+
+def _outcomes(policy: str, dtype: str, backend: str = "auto") -> dict[int, tuple[int, int, int]]:
+    extra = [f"policy.backend={backend}"] if policy == "orca" else []
+    cfg = make_env_config([f"policy={policy}", f"dtype={dtype}", "eval.bootstrap=10", f"env.orca.backend={backend}",
+                           *extra])
+    robot = make_policy(cfg.policy, to_env_config(cfg.env))
+    out = {}
+    for humans in (5, 10):
+        summary, _, _ = evaluate_setting(robot, cfg, humans, 100)
+        out[humans] = tuple(int(round(100 * summary[f"{k}_rate"])) for k in ("success", "collision", "timeout"))
+    return out
+
+
+@pytest.mark.parametrize("dtype, policy", sorted(RECORDED))
+def test_recorded_outcomes_of_the_non_learned_robots(dtype, policy):
+    assert _outcomes(policy, dtype) == RECORDED[(dtype, policy)]
+
+
+@pytest.mark.parametrize("policy", ["orca", "social_force"])
+def test_float64_outcomes_do_not_depend_on_the_orca_backend(policy):
+    assert _outcomes(policy, "float64", backend="torch") == RECORDED[("float64", policy)]
