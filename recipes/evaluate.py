@@ -4,6 +4,7 @@
     python recipes/evaluate.py policy=social_force eval.humans=[10] eval.episodes=100
     python recipes/evaluate.py --multirun policy=orca,social_force,linear
     python recipes/evaluate.py checkpoint=path/to/policy.pt      # a saved TensorDictModule
+    python recipes/evaluate.py checkpoint=outputs/navistar/seed1/policy.pt seed=1   # seed: how reports merge seeds
     python recipes/evaluate.py policy=orca eval.preferences=grid   # also Table P (preferences.json, table_p.md)
 
 Writes metrics.json, table.md and episodes.csv into the Hydra run folder and prints the table; with
@@ -35,7 +36,9 @@ def main(cfg: DictConfig) -> None:
     env_cfg = to_env_config(cfg.env).validate()
     check_eval_config(cfg)  # every eval.* field (the grid's too) fails here, before any evaluation
     if cfg.checkpoint:
-        (policy, trained), name = load_policy_and_config(cfg.checkpoint), Path(cfg.checkpoint).stem
+        policy, trained = load_policy_and_config(cfg.checkpoint)
+        # a run's policy.pt is named after its experiment (as in Table I), a bare module after its file
+        name = str((trained or {}).get("experiment_name") or Path(cfg.checkpoint).stem)
         for line in check_policy_config(trained, cfg, str(cfg.checkpoint)):  # raises unless allowed
             warnings.warn(f"eval.allow_config_mismatch=true: {line}", stacklevel=1)
     else:

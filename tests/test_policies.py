@@ -231,3 +231,36 @@ def test_policy_errors_name_the_field() -> None:
     for builder in (make_orca_policy, make_social_force_policy, make_straight_line_policy):
         with pytest.raises(ValueError, match="env.robot.kinematics='unicycle'"):
             builder(unicycle)
+
+
+def test_orca_and_social_force_robots_take_the_preference_when_asked():
+    """use_preference: ORCA's margin follows the social distance (each radius + max(d/2, safety_space)) and
+    its max speed the speed fraction; social force's desired speed is fraction * v_pref; without the
+    option the preference is not an input at all."""
+    # two envs, a robot alone (v_pref 1, heading to a far goal) and one with a human 1.5 m ahead
+    obs = _obs([[0, 0, 0, 0, 0.3, 10, 0, 1.0, 0]] * 2, [[[50, 50, 0, 0, 0.3]], [[1.5, 0, 0, 0, 0.3]]],
+               [[True], [True]], [[False], [False]])
+    obs[keys.PREFERENCE] = torch.tensor([[0.6, 0.0, 0.5], [0.2, 1.0, 1.0]], dtype=torch.float64)
+    scene = orca_robot_inputs(obs[keys.ROBOT_STATE], obs[keys.AGENTS], obs[keys.AGENT_MASK],
+                              obs[keys.AGENT_IS_STATIC], safety_space=0.25, radius_inflation=0.01,
+                              social_distance=obs[keys.PREFERENCE][:, 0], speed_fraction=obs[keys.PREFERENCE][:, 2])
+    torch.testing.assert_close(scene["radius"], torch.tensor([[0.61, 0.61], [0.56, 0.56]], dtype=torch.float64))
+    torch.testing.assert_close(scene["max_speed"][:, 0], torch.tensor([0.5, 1.0], dtype=torch.float64))
+    orca = make_orca_policy(time_step=DT, use_preference=True)
+    assert keys.PREFERENCE in orca.in_keys and keys.PREFERENCE not in make_orca_policy(time_step=DT).in_keys
+    action = orca(obs.clone())[keys.ACTION]
+    torch.testing.assert_close(action[0], torch.tensor([0.5, 0.0], dtype=torch.float64))  # alone: the capped speed
+    near = obs.clone()
+    near[keys.PREFERENCE][1, 0] = 0.6
+    assert (orca(near)[keys.ACTION][1] - action[1]).abs().max() > 1e-3  # a wider margin changes the avoidance
+    sf = make_social_force_policy(time_step=DT, use_preference=True)
+    assert keys.PREFERENCE in sf.in_keys and keys.PREFERENCE not in make_social_force_policy(time_step=DT).in_keys
+    td = obs[:1].clone()
+    speeds = []
+    for _ in range(60):  # v' = v + KI (fraction v_pref e - v) dt: relaxes to 0.5 m/s and never beyond
+        v = sf(td.clone())[keys.ACTION]
+        speeds.append(float(v.norm()))
+        td[keys.ROBOT_STATE][:, 2:4] = v
+    assert max(speeds) <= 0.5 + 1e-12 and abs(speeds[-1] - 0.5) < 1e-3
+    with pytest.raises(ValueError, match="policy.use_preference='yes': must be true or false"):
+        make_orca_policy(time_step=DT, use_preference="yes")

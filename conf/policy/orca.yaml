@@ -9,3 +9,4 @@ neighbor_dist: 10.0  # m, neighbours strictly closer (centre to centre) are cons
 max_neighbors: -1  # nearest neighbours considered, -1 = all (CrowdNav: 10)
 time_horizon: 5.0  # s, horizon of the velocity obstacles; CrowdNav 5
 backend: auto  # ORCA implementation: torch (reference) | numba (fused CPU kernel) | auto (numba on CPU, torch on GPU)
+use_preference: false  # true: read the episode's preference: the social distance d sets the margin (each radius + max(d/2, safety_space)), the speed fraction the max speed; ORCA has no passing side

@@ -6,3 +6,4 @@ name: social_force  # dispatch key of navidiff.policies.make_policy
 A: 2.0  # interaction strength of the repulsion A exp((r + r_j - d) / B); DSRNN 2
 B: 1.0  # m, interaction range of the repulsion; DSRNN 1
 KI: 1.0  # 1/s, relaxation gain towards v_pref * (unit vector to the goal); DSRNN 1
+use_preference: false  # true: read the episode's preference: the speed fraction scales the desired speed and cap; distance and side have no meaning for social force

@@ -54,6 +54,11 @@ def _time_step(builder: str, env_cfg: EnvLike, time_step: float | None) -> float
     return float(time_step)
 
 
+def _check_bool(field: str, value: object) -> None:
+    if not isinstance(value, bool):
+        raise ValueError(f"{field}={value!r}: must be true or false")
+
+
 def _check_name(builder: str, name: str, expected: str) -> None:
     if name != expected:
         raise ValueError(f"{builder}: name={name!r}: this builder makes policy {expected!r}")
@@ -69,6 +74,7 @@ def make_orca_policy(
     max_neighbors: int = -1,
     time_horizon: float = 5.0,
     backend: str = "auto",
+    use_preference: bool = False,
     name: str = "orca",
 ) -> TensorDictModule:
     """ORCA robot (CrowdNav's ``ORCA`` robot policy, see ``policies/orca.py``).
@@ -85,6 +91,8 @@ def make_orca_policy(
         max_neighbors: nearest neighbours considered, ``-1`` all (CrowdNav: 10).
         time_horizon: s, ORCA time horizon.
         backend: ORCA implementation: ``torch`` | ``numba`` | ``auto`` (numba on CPU where it imports).
+        use_preference: read ``preference`` (B, 3): the social distance sets the ORCA margin, the speed
+            fraction the max speed (the passing side has no meaning for ORCA).
         name: must be ``"orca"`` (the YAML's dispatch field).
     """
     _check_name("make_orca_policy", name, "orca")
@@ -108,8 +116,10 @@ def make_orca_policy(
         time_horizon=time_horizon,
         backend=backend,
     )
+    _check_bool("policy.use_preference", use_preference)
     in_keys = [keys.ROBOT_STATE, keys.AGENTS, keys.AGENT_MASK, keys.AGENT_IS_STATIC]
-    return TensorDictModule(module, in_keys=in_keys, out_keys=[keys.ACTION])
+    return TensorDictModule(module, in_keys=in_keys + ([keys.PREFERENCE] if use_preference else []),
+                            out_keys=[keys.ACTION])
 
 
 def make_social_force_policy(
@@ -119,6 +129,7 @@ def make_social_force_policy(
     A: float = 2.0,
     B: float = 1.0,
     KI: float = 1.0,
+    use_preference: bool = False,
     name: str = "social_force",
 ) -> TensorDictModule:
     """Social-force robot (DSRNN's ``SOCIAL_FORCE``, see ``policies/social_force.py``).
@@ -131,13 +142,17 @@ def make_social_force_policy(
         A: interaction strength (DSRNN: 2).
         B: m, interaction range (DSRNN: 1).
         KI: relaxation gain towards the preferred velocity (DSRNN: 1).
+        use_preference: read ``preference`` (B, 3): the speed fraction scales the desired speed and cap
+            (distance and side have no meaning for social force).
         name: must be ``"social_force"``.
     """
     _check_name("make_social_force_policy", name, "social_force")
     if not B > 0:
         raise ValueError(f"policy.B={B!r}: the interaction range must be > 0 (m)")
     module = SocialForceRobot(_time_step("make_social_force_policy", env_cfg, time_step), A=A, B=B, KI=KI)
-    return TensorDictModule(module, in_keys=[keys.ROBOT_STATE, keys.AGENTS, keys.AGENT_MASK], out_keys=[keys.ACTION])
+    _check_bool("policy.use_preference", use_preference)
+    in_keys = [keys.ROBOT_STATE, keys.AGENTS, keys.AGENT_MASK] + ([keys.PREFERENCE] if use_preference else [])
+    return TensorDictModule(module, in_keys=in_keys, out_keys=[keys.ACTION])
 
 
 def make_straight_line_policy(

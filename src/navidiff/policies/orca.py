@@ -37,6 +37,8 @@ def orca_robot_inputs(
     *,
     safety_space: float = 0.0,
     radius_inflation: float = 0.01,
+    social_distance: Tensor | None = None,
+    speed_fraction: Tensor | None = None,
 ) -> dict[str, Tensor]:
     """The ORCA scene of the robot (agent 0) and its observed neighbours (agents 1..N).
 
@@ -47,6 +49,10 @@ def orca_robot_inputs(
         agent_is_static: (B, N) bool, static obstacles.
         safety_space: m, added to every radius given to ORCA.
         radius_inflation: m, CrowdNav's ``+ 0.01`` on every radius.
+        social_distance: (B,) m, a preferred robot-human gap, or None: each radius grows by
+            ``max(d / 2, safety_space)`` instead of ``safety_space`` (robot and neighbours both, so
+            ORCA keeps the surfaces ~d apart).
+        speed_fraction: (B,) or None: the robot's max speed is ``speed_fraction * v_pref``.
 
     Returns:
         the keyword arguments of :func:`navidiff.sim.orca.orca_step` without its parameters:
@@ -54,6 +60,8 @@ def orca_robot_inputs(
         (B, N+1) and ``mask`` (B, N+1) bool.
     """
     pad = radius_inflation + safety_space
+    if social_distance is not None:  # a gap d between surfaces: each of the two radii grows by d / 2
+        pad = radius_inflation + torch.clamp_min(0.5 * social_distance.to(robot_state), safety_space).unsqueeze(-1)
     pos_r, vel_r = robot_state[:, 0:2], robot_state[:, 2:4]
     d = robot_state[:, 5:7] - pos_r
     # d / |d| if |d| > 1 else d  ==  d / max(|d|, 1)
@@ -68,7 +76,8 @@ def orca_robot_inputs(
         "velocities": torch.cat((vel_r.unsqueeze(1), vel_a), 1),
         "pref_velocities": torch.cat((pref_r.unsqueeze(1), torch.zeros_like(vel_a)), 1),
         "radius": torch.cat((robot_state[:, 4:5], agents[..., 4]), 1) + pad,
-        "max_speed": torch.cat((robot_state[:, 7:8], speed_a), 1),
+        "max_speed": torch.cat((robot_state[:, 7:8] if speed_fraction is None
+                                else robot_state[:, 7:8] * speed_fraction.to(robot_state).unsqueeze(-1), speed_a), 1),
         "mask": torch.cat((ones, agent_mask), 1),
     }
 
@@ -86,6 +95,7 @@ def orca_robot_action(
     max_neighbors: int = -1,
     time_horizon: float = 5.0,
     backend: str = "torch",
+    preference: Tensor | None = None,
 ) -> Tensor:
     """The robot's ORCA velocity (row 0 of one batched RVO2 step).
 
@@ -97,13 +107,18 @@ def orca_robot_action(
         max_neighbors: nearest neighbours considered, ``-1`` all.
         time_horizon: s, horizon of the velocity obstacles.
         backend: ORCA implementation, see :func:`navidiff.sim.orca.orca_step`.
+        preference: (B, 3) ``[social_distance, passing_side, speed_fraction]`` or None; given, the
+            social distance sets the ORCA margin and the speed fraction the max speed (see
+            :func:`orca_robot_inputs`); ORCA has no notion of a passing side.
 
     Returns:
         action (B, 2) holonomic ``(vx, vy)`` with norm at most ``v_pref``, clamped to the action
         box ``[-v_pref, v_pref]^2`` so that float rounding never leaves the env's action spec.
     """
     scene = orca_robot_inputs(
-        robot_state, agents, agent_mask, agent_is_static, safety_space=safety_space, radius_inflation=radius_inflation
+        robot_state, agents, agent_mask, agent_is_static, safety_space=safety_space, radius_inflation=radius_inflation,
+        social_distance=None if preference is None else preference[:, 0],
+        speed_fraction=None if preference is None else preference[:, 2],
     )
     vel = orca_step(
         **scene,
@@ -154,9 +169,10 @@ class OrcaRobot(nn.Module):
             backend=str(backend),
         )
 
-    def forward(self, robot_state: Tensor, agents: Tensor, agent_mask: Tensor, agent_is_static: Tensor) -> Tensor:
-        """(B, 9), (B, N, 5), (B, N), (B, N) -> action (B, 2)."""
-        return orca_robot_action(robot_state, agents, agent_mask, agent_is_static, **self.params)
+    def forward(self, robot_state: Tensor, agents: Tensor, agent_mask: Tensor, agent_is_static: Tensor,
+                preference: Tensor | None = None) -> Tensor:
+        """(B, 9), (B, N, 5), (B, N), (B, N) [, preference (B, 3)] -> action (B, 2)."""
+        return orca_robot_action(robot_state, agents, agent_mask, agent_is_static, preference=preference, **self.params)
 
     def extra_repr(self) -> str:
         return ", ".join(f"{k}={v}" for k, v in self.params.items())

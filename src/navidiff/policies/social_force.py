@@ -30,6 +30,7 @@ def sf_robot_action(
     A: float = 2.0,
     B: float = 1.0,
     KI: float = 1.0,
+    preference: Tensor | None = None,
 ) -> Tensor:
     """The robot's social-force velocity.
 
@@ -41,6 +42,9 @@ def sf_robot_action(
         A: interaction strength (DSRNN: 2).
         B: m, interaction range (DSRNN: 1).
         KI: relaxation gain towards the preferred velocity (DSRNN: 1).
+        preference: (B, 3) ``[social_distance, passing_side, speed_fraction]`` or None; given, the
+            robot's desired speed (and speed cap) is ``speed_fraction * v_pref`` (distance and side
+            have no meaning for social force).
 
     Returns:
         action (B, 2) holonomic ``(vx, vy)`` with norm at most ``v_pref``, clamped to the action
@@ -48,12 +52,13 @@ def sf_robot_action(
     """
     pos_a = agents[..., 0:2]
     ones = agent_mask.new_ones((agent_mask.shape[0], 1))
+    v_pref = robot_state[:, 7:8] if preference is None else robot_state[:, 7:8] * preference[:, 2:3].to(robot_state)
     vel = sf_step(
         torch.cat((robot_state[:, None, 0:2], pos_a), 1),
         torch.cat((robot_state[:, None, 2:4], agents[..., 2:4]), 1),
         torch.cat((robot_state[:, None, 5:7], pos_a), 1),  # the others' goals are unused
         torch.cat((robot_state[:, 4:5], agents[..., 4]), 1),
-        torch.cat((robot_state[:, 7:8], torch.zeros_like(agents[..., 4])), 1),
+        torch.cat((v_pref, torch.zeros_like(agents[..., 4])), 1),
         torch.cat((ones, agent_mask), 1),
         A=A,
         B=B,
@@ -80,9 +85,10 @@ class SocialForceRobot(nn.Module):
         super().__init__()
         self.params = dict(time_step=float(time_step), A=float(A), B=float(B), KI=float(KI))
 
-    def forward(self, robot_state: Tensor, agents: Tensor, agent_mask: Tensor) -> Tensor:
-        """(B, 9), (B, N, 5), (B, N) -> action (B, 2)."""
-        return sf_robot_action(robot_state, agents, agent_mask, **self.params)
+    def forward(self, robot_state: Tensor, agents: Tensor, agent_mask: Tensor,
+                preference: Tensor | None = None) -> Tensor:
+        """(B, 9), (B, N, 5), (B, N) [, preference (B, 3)] -> action (B, 2)."""
+        return sf_robot_action(robot_state, agents, agent_mask, preference=preference, **self.params)
 
     def extra_repr(self) -> str:
         return ", ".join(f"{k}={v}" for k, v in self.params.items())
