@@ -42,7 +42,9 @@ def main(cfg: DictConfig) -> None:
         for line in check_policy_config(trained, cfg, str(cfg.checkpoint)):  # raises unless allowed
             warnings.warn(f"eval.allow_config_mismatch=true: {line}", stacklevel=1)
     else:
-        policy, name = make_policy(cfg.policy, env_cfg), str(cfg.policy.name)
+        # the preference-reading variant of a robot is its own row in the reports
+        policy = make_policy(cfg.policy, env_cfg)
+        name = str(cfg.policy.name) + ("_pref" if cfg.policy.get("use_preference", False) else "")
     OmegaConf.save(cfg, out / "config.yaml")
     result = evaluate(policy, cfg, out, policy_name=name)
     print((out / "table.md").read_text())
