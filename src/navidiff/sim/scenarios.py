@@ -292,14 +292,16 @@ def redraw_goals(
         ok = _clear_of(cand, radius[env, hum], torch.cat(pts, 1), torch.cat(pts_r, 1), torch.cat(pts_ok, 1),
                        clearance)
         found, choice = _pick_first(cand, ok)
-        proposal = torch.zeros_like(new_goal)
-        proposal[env, hum] = choice
-        proposed = torch.zeros_like(pending)
-        proposed[env, hum] = found
+        # only the envs with a candidate this round (a few at a time while the crowd walks) take part
+        envs, local = torch.unique(env, return_inverse=True)
+        proposal = new_goal.new_zeros(envs.shape[0], n, 2)
+        proposal[local, hum] = choice
+        proposed = pending.new_zeros(envs.shape[0], n)
+        proposed[local, hum] = found
         # two humans of one env redrawing in the same round: the lower index wins, the other retries
         gap = torch.linalg.vector_norm(proposal[:, :, None] - proposal[:, None], dim=-1)
-        clash = (proposed[:, :, None] & proposed[:, None, :] & lower & (gap < pair_need)).any(dim=-1)
+        clash = (proposed[:, :, None] & proposed[:, None, :] & lower & (gap < pair_need[envs])).any(dim=-1)
         accept = proposed & ~clash
-        new_goal = torch.where(accept[..., None], proposal, new_goal)
-        pending = pending & ~accept
+        new_goal[envs] = torch.where(accept[..., None], proposal, new_goal[envs])
+        pending[envs] = pending[envs] & ~accept
     return new_goal
