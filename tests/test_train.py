@@ -384,3 +384,25 @@ def test_sigkilled_ppo_run_resumes_exactly_the_checkpointed_state(tmp_path) -> N
     rows = _csv(run)
     assert [int(r["iteration"]) for r in rows] == list(range(1, ck["iteration"] + 2))  # the rows after it were dropped
     assert load_checkpoint(run / "checkpoint.pt")["iteration"] == ck["iteration"] + 1
+
+
+def test_resume_refuses_another_config_and_names_fields_added_since(tmp_path) -> None:
+    from navidiff.train.checkpoint import CHECKPOINT_KEYS
+    from navidiff.train.loop import load_resumable
+
+    old = {"env": {"time_step": 0.25, "orca": {"safety_space": 0.25}}, "model": {"actor": {"hidden": 64}},
+           "algo": {"lr": 1e-3}, "seed": 0, "history": 6, "dtype": "float32", "action_frame": "robot"}
+    path = tmp_path / "checkpoint.pt"
+    atomic_save({**{k: 0 for k in CHECKPOINT_KEYS}, "config": old}, path)
+    same = json.loads(json.dumps(old))
+    assert load_resumable(path, same)["config"] == old
+    other = json.loads(json.dumps(old))
+    other["env"]["time_step"], other["model"]["actor"]["hidden"] = 0.1, 128
+    with pytest.raises(ValueError, match=r"holds a checkpoint of a different config \(env.time_step, "
+                                         r"model.actor.hidden differ\)"):
+        load_resumable(path, other)
+    newer = json.loads(json.dumps(old))
+    newer["env"]["orca"]["backend"], newer["model"]["actor"]["init_reads_cond"] = "auto", False
+    with pytest.warns(UserWarning, match=r"config fields added since this checkpoint was written resume at their "
+                                         r"current values: env.orca.backend='auto', model.actor.init_reads_cond=False"):
+        load_resumable(path, newer)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -93,17 +94,33 @@ def validate(policy: TensorDictModule, cfg: DictConfig, episodes: int, humans: i
     return summary
 
 
-def _mismatch(old: Any, new: Any, prefix: str = "") -> list[str]:
-    """Dotted keys whose values differ between two plain config containers."""
+def _mismatch(old: Any, new: Any, prefix: str = "", added: list[str] | None = None) -> list[str]:
+    """Dotted keys whose values differ between two plain config containers; keys only ``new`` has go to
+    ``added`` (with their values) instead, when given."""
     if isinstance(old, dict) and isinstance(new, dict):
-        return [d for k in sorted(set(old) | set(new)) for d in _mismatch(old.get(k), new.get(k), f"{prefix}{k}.")]
+        out = []
+        for k in sorted(set(old) | set(new)):
+            if k not in old and added is not None:
+                added.append(f"{prefix}{k}={new[k]!r}")
+                continue
+            out += _mismatch(old.get(k), new.get(k), f"{prefix}{k}.", added)
+        return out
     return [] if old == new else [prefix.rstrip(".")]
 
 
 def load_resumable(ckpt_path: Path, config: dict[str, Any]) -> dict[str, Any]:
-    """The checkpoint at ``ckpt_path``; raises naming the fields when it belongs to another config (`RESUME_KEYS`)."""
+    """The checkpoint at ``ckpt_path``; raises naming the fields when it belongs to another config (`RESUME_KEYS`).
+
+    A field the checkpoint's config lacks (added to navidiff since) does not block the resume: the run
+    continues with its current value and a warning names it; a model field that changes a network's
+    shape still fails when the weights load.
+    """
     ckpt = load_checkpoint(ckpt_path)
-    diff = [d for k in RESUME_KEYS for d in _mismatch({k: ckpt["config"].get(k)}, {k: config.get(k)})]
+    added: list[str] = []
+    diff = [d for k in RESUME_KEYS for d in _mismatch({k: ckpt["config"].get(k)}, {k: config.get(k)}, added=added)]
+    if added:
+        warnings.warn(f"{ckpt_path}: config fields added since this checkpoint was written resume at their "
+                      f"current values: {', '.join(added)}", stacklevel=2)
     if diff:
         raise ValueError(f"run_dir={str(ckpt_path.parent)!r} holds a checkpoint of a different config "
                          f"({', '.join(diff)} differ); pick another run_dir / experiment_name, or train.resume=false "
