@@ -81,6 +81,8 @@ def test_feedback_round_relabels_the_whole_buffer_and_nothing_else(tmp_path) -> 
     before = buffer[:].clone()
     stats = feedback.maybe_update(160, buffer)
     assert stats["rlhf_labels"] == 20 and feedback.trained
+    for name in ("rlhf_success_share", "rlhf_collision_share"):  # of the 40 compared segments
+        assert 0.0 <= stats[name] <= 1.0 and abs(40 * stats[name] - round(40 * stats[name])) < 1e-5
     after = buffer[:]
     predicted = feedback.model.predict(features_from_td(after, 5, False, action_frame="executed"))
     torch.testing.assert_close(after["next", keys.REWARD].squeeze(-1), predicted)
@@ -183,3 +185,11 @@ def test_sigkilled_rlhf_stage_resumes_weights_optimizers_buffer_and_feedback(tmp
     assert out.returncode == 0, out.stderr[-3000:]
     assert _restored_digest(out.stdout, run / "checkpoint.pt") == expected
     assert load_checkpoint(run / "checkpoint.pt")["iteration"] == ck["iteration"] + 1
+
+
+def test_segment_tail_pad_is_checked_at_start_up() -> None:
+    from navidiff.train.rlhf import check_rlhf
+
+    check_rlhf(_cfg("algo.segment_tail_pad=7").algo)  # H - 1 with segment_length 8
+    with pytest.raises(ValueError, match=r"algo.segment_tail_pad=8: must be an integer in \[0, segment_length - 1 = 7\]"):
+        check_rlhf(_cfg("algo.segment_tail_pad=8").algo)

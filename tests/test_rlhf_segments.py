@@ -158,3 +158,15 @@ def test_single_env_and_time_first_layouts() -> None:
     ep, ref = episodes_from_rollout(time_first), episodes_from_rollout(td)
     torch.testing.assert_close(ep.length, ref.length)
     assert (ep.steps == ref.steps).all()
+
+
+@pytest.mark.parametrize("pad, rate", [(0, 1 / 2), (1, 2 / 3)])
+def test_tail_padding_shows_the_episode_end_at_the_stated_rate(pad, rate) -> None:
+    """An ended episode of L steps, segments of H: with ``max_tail_pad = p`` the start is uniform over
+    L - H + 1 + p values and the end (its event) is in view for 1 + p of them: (1 + p) / (L - H + 1 + p).
+    Env 0's collision episode: L = 3, H = 2 -> 1/2 without padding, 2/3 with p = H - 1 = 1."""
+    ep = episodes_from_rollout(synthetic_rollout())
+    seg = sample_segments(ep, 2, 6000, torch.Generator().manual_seed(0), max_tail_pad=pad)
+    crash = seg[seg[keys.ROBOT_STATE][:, 0, 0] < 3]
+    shows_end = (crash[keys.EVENT] == keys.EVENT_COLLISION).any(-1).double().mean().item()
+    assert abs(shows_end - rate) < 0.04 and crash.shape[0] > 500

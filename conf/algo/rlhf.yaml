@@ -8,6 +8,7 @@ name: rlhf  # algorithm name: recipes/train.py dispatches on it
 q_warmup_updates: 400  # Q-only updates first (SAC default 200): with 200 and actor_lr 1e-4 the PPO policy collapsed (docs/training.md)
 actor_lr: 1.0e-5  # conservative actor step on a fresh Q and a learned reward (SAC default 1e-4)
 segment_length: 20  # H, steps per segment (5 s); terminated episodes are padded with flagged absorbing steps
+segment_tail_pad: 0  # up to this many absorbing steps after an ended episode (0 .. H-1; H-1: any start, so segments show the episode end more often; issue 15); 0 = B-Pref's uniform starts within the episode
 seed_frames: 3200  # frames collected before the first feedback round (the actor's own PPO behaviour)
 num_interact: 6400  # frames between feedback rounds (PEBBLE num_interact)
 queries_per_round: 100  # labelled pairs per round (PEBBLE reward_batch)

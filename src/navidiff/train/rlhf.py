@@ -53,6 +53,10 @@ def check_rlhf(algo: DictConfig) -> None:
         v = algo.get(name)
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise ValueError(f"algo.{name}={v!r}: must be an integer >= 1")
+    pad = algo.get("segment_tail_pad", 0)
+    if isinstance(pad, bool) or not isinstance(pad, int) or not 0 <= pad < algo.segment_length:
+        raise ValueError(f"algo.segment_tail_pad={pad!r}: must be an integer in [0, segment_length - 1 = "
+                         f"{algo.segment_length - 1}]")
     if algo.query_selection not in SELECTIONS:
         raise ValueError(f"algo.query_selection={algo.query_selection!r}: allowed: {', '.join(SELECTIONS)}")
     if algo.teacher != "human":
@@ -107,6 +111,9 @@ class PreferenceFeedback:
         if left is None:
             return {}
         before = self.labels_total()
+        shown = torch.cat([left.get(keys.EVENT), right.get(keys.EVENT)])  # (2Q, H): the compared segments' events
+        outcomes = {f"rlhf_{name}_share": float((shown == event).any(-1).double().mean())
+                    for name, event in (("success", keys.EVENT_SUCCESS), ("collision", keys.EVENT_COLLISION))}
         new = self._answer(left, right, method)
         self.rounds += 1
         if self.teacher is None:  # people label asynchronously on recipes/label.py: count what arrived
@@ -124,7 +131,7 @@ class PreferenceFeedback:
                           + ("the previous model's rewards" if self.trained else "the env reward"),
                           RuntimeWarning, stacklevel=2)
         stats.update({"rlhf_round": self.rounds, "rlhf_labels": self.labels_total(), "rlhf_new_labels": new,
-                      "rlhf_fitted": float(bool(stats)),
+                      "rlhf_fitted": float(bool(stats)), **outcomes,
                       "rlhf_oracle_agreement": self.oracle_agreement(), "rlhf_seconds": time.perf_counter() - t0})
         return stats
 
@@ -153,7 +160,8 @@ class PreferenceFeedback:
         usable = (episodes.ended | (episodes.length >= int(self.algo.segment_length))).any()
         if len(episodes) == 0 or not bool(usable):
             return None
-        return sample_segments(episodes, int(self.algo.segment_length), count, self.gen)
+        return sample_segments(episodes, int(self.algo.segment_length), count, self.gen,
+                               max_tail_pad=int(self.algo.get("segment_tail_pad", 0)))
 
     def _features(self, seg: TensorDictBase) -> torch.Tensor:
         return features_from_td(seg, self.model.config["k"], self.use_heading, action_frame="world")
