@@ -86,6 +86,10 @@ def test_table_p_merges_seeds_with_a_student_t_interval() -> None:
     three = table_p_markdown([run(0, 0.8), run(1, 0.9), run(2, 1.0)])
     half = 4.303 * 0.1 / 3 ** 0.5  # t_{0.975, 2} * sd / sqrt(3), clipped at 100 %
     assert f"| m | 0.2 | 0 | 1 | 90.0 [{100 * (0.9 - half):.1f}, 100.0] |" in three and "mean over seeds" in three
+    orca = {**run(0, 0.5), "policy": "orca"}
+    mixed = table_p_markdown([run(0, 0.8), run(1, 0.9), run(2, 1.0), orca])
+    assert ("m (3 seeds): mean over seeds with a 95 % Student-t interval across seeds; the other rows (one run): "
+            "95 % intervals over episodes") in mixed
     with pytest.raises(ValueError, match="no preferences.json"):
         table_p_markdown([])
 

@@ -146,8 +146,16 @@ def table_p_markdown(results: Iterable[Mapping[str, Any]], humans: int | None = 
         row = [policy, f"{p['social_distance']:g}", f"{p['passing_side']:+d}".replace("+0", "0"), f"{p['speed_fraction']:g}"]
         lines.append("| " + " | ".join(row + [_cell(summary, k, s) for k, _, s in TABLE_P_COLUMNS]) + " |")
     episodes = sorted({r["episodes_per_point"] for r in results})
-    how = ("mean over seeds with a 95 % Student-t interval across seeds" if max(m["seeds"] for m in merged.values()) > 1
-           else "95 % intervals over episodes (Wilson for SR, bootstrap otherwise)")
+    seeds = {policy: m["seeds"] for (policy, _), m in merged.items()}
+    single = "95 % intervals over episodes (Wilson for SR, bootstrap otherwise)"
+    multi = "mean over seeds with a 95 % Student-t interval across seeds"
+    if min(seeds.values()) > 1:
+        how = multi
+    elif max(seeds.values()) == 1:
+        how = single
+    else:  # a mixed table: say which rows are which
+        many = ", ".join(f"{p} ({n} seeds)" for p, n in seeds.items() if n > 1)
+        how = f"{many}: {multi}; the other rows (one run): {single}"
     lines += ["", f"{h} humans, {'/'.join(map(str, episodes))} test episodes per point (the same scenes at every "
               f"point), every episode at the point's preference; {how}. min gap: mean over episodes of the "
               "smallest robot-human gap; gap >= d*: share of steps at or beyond the preferred distance; speed: "
