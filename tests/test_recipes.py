@@ -179,3 +179,13 @@ def test_label_recipe_serves_answers_one_query_over_http_and_stops_on_ctrl_c(tmp
     with sqlite3.connect(store) as db:
         rows = db.execute("SELECT query_id, pref, teacher FROM labels").fetchall()
     assert rows == [(query["query_id"], 1.0, "human:ada")]
+
+
+def test_bench_env_compares_orca_backends_and_rvo2_in_one_run():
+    out = _run("recipes/bench_env.py", "--env", "tiny", "--batch", "4", "--humans", "3", "--orca-backend", "torch",
+               "numba", "--steps", "3", "--warmup", "1", "--rvo2", "--override", "env.circle_radius=3.0")
+    rows = [json.loads(line) for line in out.stdout.strip().splitlines()]
+    assert [r["orca_backend"] for r in rows] == ["torch", "numba"]
+    for r in rows:
+        assert r["rvo2_scene_steps_per_s"] > 0 and r["env_steps_per_s"] > 0
+        assert r["overrides"] == ["env.circle_radius=3.0"]
