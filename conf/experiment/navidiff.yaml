@@ -15,7 +15,7 @@ experiment_name: navidiff  # run folder outputs/navidiff/seed<seed>, policy name
 pretrain:  # PPO pre-training budget (as experiment=navistar)
   num_envs: 64  # envs per batch (as experiment=navistar)
   rollout_steps: 25  # steps per env per iteration: 1600 frames
-  total_frames: 200000  # frames of pre-training (experiment=navistar: 400k since 2026-12-17; this stage is not yet measured at 400k)
+  total_frames: 200000  # frames of pre-training; over 1M frames this stage's curves flatten at ~700k (docs/training.md § Learning curves), the budget proposed for Table I
   lr: 1.0e-3  # as experiment=navistar
   anneal_lr: true  # as experiment=navistar: linear decay to 0 over the stage's frames
 algo:  # the RLHF + SAC stage (conf/algo/rlhf.yaml; the PPO values above apply to `pretrain` only)
