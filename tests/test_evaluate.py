@@ -233,3 +233,11 @@ def test_training_refuses_a_bad_eval_field_before_training(tmp_path):
     with pytest.raises(ValueError, match=re.escape("eval.episodes=0: must be an integer >= 1")):
         run_training(cfg)
     assert not (tmp_path / "train.csv").exists()
+
+
+def test_a_crowd_the_sampler_cannot_place_names_eval_humans(tmp_path):
+    # 14 humans pass the circumference check on env=tiny (r = 2 m) but rejection sampling fails
+    cfg = _cfg("policy=orca", "eval.humans=[14]", "eval.episodes=200")
+    with pytest.raises(ValueError, match=r"eval.humans=\[14\]: 14 humans cannot be placed in this env's test scenes "
+                                         r"\(env: the scene cannot be placed"):
+        evaluate(_policy(cfg, "orca"), cfg, tmp_path, policy_name="orca", progress=False)

@@ -192,8 +192,14 @@ def evaluate(
     t0 = time.perf_counter()
     for h in humans:
         bar = tqdm(total=episodes, desc=f"{policy_name} humans={h}", unit="ep", disable=not progress, leave=False)
-        summary, values, record = evaluate_setting(policy, cfg, h, episodes,
-                                                   on_step=lambda done: bar.update(done - bar.n))
+        try:
+            summary, values, record = evaluate_setting(policy, cfg, h, episodes,
+                                                       on_step=lambda done: bar.update(done - bar.n))
+        except ValueError as err:
+            if "cannot be placed" not in str(err):
+                raise
+            raise ValueError(f"eval.humans={humans}: {h} humans cannot be placed in this env's test scenes "
+                             f"({err})") from err
         bar.close()
         _render(record, summary, cfg.eval, out, h)
         summary["seed"] = test_seed(h)
