@@ -107,23 +107,25 @@ def test_colliding_branch_and_lp3_are_exercised_and_exact(recorded):
         assert (e <= 1e-2).double().mean() >= 0.99
 
 
-def test_overlapping_pair_separates_in_one_step():
+@pytest.mark.parametrize("backend", ["torch", "numba"])
+def test_overlapping_pair_separates_in_one_step(backend):
     # Hand computation: relPos (0.4, 0), relVel 0, dt 0.25 -> w = (-1.6, 0), u = (0.6*4 - 1.6)(-1, 0),
     # half of it each: the line is vx <= -0.4 for agent 0 and vx >= 0.4 for agent 1.
     pos = torch.tensor([[[0.0, 0.0], [0.4, 0.0]]], dtype=torch.float64)
     zeros = torch.zeros_like(pos)
     out = orca_step(pos, zeros, zeros, torch.full((1, 2), 0.3, dtype=torch.float64),
                     torch.ones(1, 2, dtype=torch.float64), torch.ones(1, 2, dtype=torch.bool),
-                    neighbor_dist=10, max_neighbors=10, time_horizon=5, dt=0.25)
+                    neighbor_dist=10, max_neighbors=10, time_horizon=5, dt=0.25, backend=backend)
     assert torch.allclose(out, torch.tensor([[[-0.4, 0.0], [0.4, 0.0]]], dtype=torch.float64), atol=1e-12)
 
 
-def test_lone_agent_gets_clipped_preferred_velocity():
+@pytest.mark.parametrize("backend", ["torch", "numba"])
+def test_lone_agent_gets_clipped_preferred_velocity(backend):
     pos = torch.tensor([[[0.0, 0.0], [50.0, 0.0]]])
     pref = torch.tensor([[[3.0, 4.0], [0.3, -0.4]]])
     out = orca_step(pos, torch.zeros_like(pos), pref, torch.full((1, 2), 0.3), torch.ones(1, 2),
                     torch.ones(1, 2, dtype=torch.bool), neighbor_dist=10, max_neighbors=-1,
-                    time_horizon=5, dt=0.25)
+                    time_horizon=5, dt=0.25, backend=backend)
     assert torch.allclose(out, torch.tensor([[[0.6, 0.8], [0.3, -0.4]]]), atol=1e-6)
 
 

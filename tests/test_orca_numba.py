@@ -1,4 +1,6 @@
-"""The fused ORCA kernel (env.orca.backend=numba) against the torch reference and RVO2's recordings."""
+"""The fused ORCA kernel (env.orca.backend=numba) against the torch reference and RVO2's recordings.
+
+The hand-computed cases of tests/test_orca.py run on both backends there."""
 from __future__ import annotations
 
 import dataclasses
@@ -73,23 +75,6 @@ def test_float32_keeps_dtype_and_matches_to_rounding():
     # can move the solution; measured 76 % bit-equal, 0.19 % beyond 1e-5
     assert (d == 0).double().mean() >= 0.7
     assert (d <= 1e-5).double().mean() >= 0.995
-
-
-def test_hand_cases_overlap_and_lone_agent():
-    # the overlapping pair of test_orca: the line is vx <= -0.4 for agent 0 and vx >= 0.4 for agent 1
-    pos = torch.tensor([[[0.0, 0.0], [0.4, 0.0]]], dtype=torch.float64)
-    zeros = torch.zeros_like(pos)
-    out = orca_step(pos, zeros, zeros, torch.full((1, 2), 0.3, dtype=torch.float64),
-                    torch.ones(1, 2, dtype=torch.float64), torch.ones(1, 2, dtype=torch.bool),
-                    neighbor_dist=10, max_neighbors=10, time_horizon=5, dt=0.25, backend="numba")
-    assert torch.allclose(out, torch.tensor([[[-0.4, 0.0], [0.4, 0.0]]], dtype=torch.float64), atol=1e-12)
-    # out of each other's neighbour distance: the preferred velocity clipped to the max speed
-    pos = torch.tensor([[[0.0, 0.0], [50.0, 0.0]]])
-    pref = torch.tensor([[[3.0, 4.0], [0.3, -0.4]]])
-    out = orca_step(pos, torch.zeros_like(pos), pref, torch.full((1, 2), 0.3), torch.ones(1, 2),
-                    torch.ones(1, 2, dtype=torch.bool), neighbor_dist=10, max_neighbors=-1,
-                    time_horizon=5, dt=0.25, backend="numba")
-    assert torch.allclose(out, torch.tensor([[[0.6, 0.8], [0.3, -0.4]]]), atol=1e-6)
 
 
 def test_env_trajectories_agree_between_backends():

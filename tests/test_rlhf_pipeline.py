@@ -165,7 +165,7 @@ def test_sigkilled_rlhf_stage_resumes_weights_optimizers_buffer_and_feedback(tmp
     import subprocess
     import sys
 
-    from navidiff.train.checkpoint import state_digest
+    from navidiff.train.checkpoint import checkpoint_digest
     from test_train import _kill_when_checkpointed, _restored_digest
 
     run = tmp_path / "run"
@@ -176,10 +176,7 @@ def test_sigkilled_rlhf_stage_resumes_weights_optimizers_buffer_and_feedback(tmp
     shutil.copy(run / "checkpoint.pt", tmp_path / "killed.pt")
     ck = load_checkpoint(tmp_path / "killed.pt")
     assert ck["feedback"]["trained"] and len(ck["buffer"]) == ck["frames"]
-    state = ("iteration", "frames", "updates", "best_success", "seconds", "wall_seconds", "logger")
-    expected = state_digest(actor=ck["actor"], critic=ck["critic"], loss=ck["loss"], optimizer=ck["optimizer"],
-                            torch_rng=ck["torch_rng"], env_rng=ck["env_rng"], buffer=ck["buffer"],
-                            feedback=ck["feedback"], **{k: ck[k] for k in state})
+    expected = checkpoint_digest(ck)
     out = subprocess.run([*cmd, "train.max_iterations=1"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=300,
                          env={"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"})
     assert out.returncode == 0, out.stderr[-3000:]

@@ -22,7 +22,7 @@ from navidiff.eval.rollout import rollout_events
 from navidiff.models.factory import make_eps_aux_loss
 from navidiff.objectives.ppo import frames_per_batch
 from navidiff.deploy import ObservationHistory, make_deploy_policy
-from navidiff.train.checkpoint import atomic_save, load_checkpoint, state_digest, warm_start
+from navidiff.train.checkpoint import atomic_save, checkpoint_digest, load_checkpoint, warm_start
 from navidiff.train.logging import CSVWriter, make_logger
 from navidiff.models.factory import actor_encoder
 from navidiff.train.loop import VALIDATION_SEED_BASE, make_models, make_train_env, final_policy_file, validation_seed
@@ -358,9 +358,6 @@ def _restored_digest(stdout: str, ckpt: Path) -> str:
     return found[0]
 
 
-PPO_STATE = ("iteration", "frames", "best_success", "seconds", "wall_seconds", "logger")
-
-
 def test_sigkilled_ppo_run_resumes_exactly_the_checkpointed_state(tmp_path) -> None:
     """SIGKILL mid-run, then the same command: the live weights, optimizer, RNG states and counters after
     the restore hash to the checkpoint the kill left (deleting any restore line changes the digest)."""
@@ -373,9 +370,7 @@ def test_sigkilled_ppo_run_resumes_exactly_the_checkpointed_state(tmp_path) -> N
     _kill_when_checkpointed([sys.executable, "recipes/train.py", *args], run / "checkpoint.pt", 3)
     shutil.copy(run / "checkpoint.pt", tmp_path / "killed.pt")
     ck = load_checkpoint(tmp_path / "killed.pt")
-    expected = state_digest(actor=ck["actor"], critic=ck["critic"], optimizer=ck["optimizer"],
-                            torch_rng=ck["torch_rng"], env_rng=ck["env_rng"], sampler_rng=ck["sampler_rng"],
-                            **{k: ck[k] for k in PPO_STATE})
+    expected = checkpoint_digest(ck)
     assert ck["optimizer"]["state"]  # Adam moments exist: the optimizer state is part of what is checked
     out = subprocess.run([sys.executable, "recipes/train.py", *args, "train.max_iterations=1"], cwd=REPO_ROOT,
                          capture_output=True, text=True, timeout=300, env={"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"})

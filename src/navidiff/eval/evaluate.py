@@ -40,6 +40,7 @@ from navidiff.eval.metrics import SOCIAL_SCORE_VERSION, per_episode, summarize
 from navidiff.eval.render import animate_episode, bar_chart, plot_episode
 from navidiff.eval.report import table_markdown
 from navidiff.eval.rollout import rollout_events
+from navidiff.sim.scenarios import PlacementError
 from navidiff.sim.validate import check_preference
 
 TEST_SEED_BASE = 2_000_000_000  # test stream; training and validation seeds stay far below it
@@ -195,9 +196,7 @@ def evaluate(
         try:
             summary, values, record = evaluate_setting(policy, cfg, h, episodes,
                                                        on_step=lambda done: bar.update(done - bar.n))
-        except ValueError as err:
-            if "cannot be placed" not in str(err):
-                raise
+        except PlacementError as err:
             raise ValueError(f"eval.humans={humans}: {h} humans cannot be placed in this env's test scenes "
                              f"({err})") from err
         bar.close()

@@ -127,6 +127,11 @@ class GaussianHead(nn.Module):
         return loc, self.scale_map(raw_scale)
 
 
+def with_extra(x: Tensor, extra: Sequence[Tensor]) -> Tensor:
+    """``[x, *extra]`` along the last dim in ``x``'s dtype (``x`` itself when there is no extra input)."""
+    return torch.cat([x, *(e.to(x.dtype) for e in extra)], dim=-1) if extra else x
+
+
 class ValueNet(nn.Module):
     """Own encoder + MLP: observation [, extra (*b, extra_dim)] -> ``state_value`` (*b, 1) (the critic of
     `make_critic`; ``extra`` is e.g. the preference I_C, concatenated to ``robot_feat``)."""
@@ -141,8 +146,7 @@ class ValueNet(nn.Module):
 
     def forward(self, robot: Tensor, agents: Tensor, mask: Tensor, is_static: Tensor, *extra: Tensor) -> Tensor:
         """Encoder inputs (see `navidiff.models.encoder`) [, extra] -> value (*b, 1)."""
-        feat = robot_features(self.encoder, robot, agents, mask, is_static)
-        return self.mlp(torch.cat([feat, *(e.to(feat.dtype) for e in extra)], dim=-1) if extra else feat)
+        return self.mlp(with_extra(robot_features(self.encoder, robot, agents, mask, is_static), extra))
 
 
 class ConcatMLP(nn.Module):
@@ -153,7 +157,7 @@ class ConcatMLP(nn.Module):
         self.mlp = mlp
 
     def forward(self, x: Tensor, *extra: Tensor) -> Tensor:
-        return self.mlp(torch.cat([x, *(e.to(x.dtype) for e in extra)], dim=-1) if extra else x)
+        return self.mlp(with_extra(x, extra))
 
 
 class RobotFeatures(nn.Module):

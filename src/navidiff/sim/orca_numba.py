@@ -6,8 +6,10 @@ agents one after the other exactly as RVO2's ``Agent::computeNewVelocity`` does 
 ORCA lines, the 2-D program, the 3-D fallback only for the agents whose 2-D program failed), so its
 cost is proportional to the work. Every arithmetic expression is written in the order the torch
 path evaluates it, in the input's dtype (the constants enter through one array of that dtype, never
-as Python floats, which would promote float32 to float64), without fast-math, so the two paths agree
-to the last bit in float64 and to float rounding in float32 (tests/test_orca_numba.py).
+as Python floats, which would promote float32 to float64), without fast-math. The paths still differ
+at rounding level: torch's CPU ``sqrt`` is not correctly rounded and this kernel's is (RVO2's C++ is
+too); measured ~1e-13 in float64, ulp-level in float32 except ill-conditioned programs
+(tests/test_orca_numba.py, docs/simulator.md).
 
 Compilation: the kernel is compiled on first use per dtype (a few seconds) and cached on disk next
 to this file (``numba`` ``cache=True``; ``NUMBA_CACHE_DIR`` moves it), so later processes load it in
@@ -26,7 +28,7 @@ try:  # numba is a dependency; the guard lets the torch path work in an environm
 except ImportError:  # pragma: no cover - exercised only where numba is missing
     numba = None
 
-_C_HALF, _C_BIG, _C_EPS, _C_TINY, _C_SMALL, _C_INV_TAU, _C_INV_DT, _C_ND2, _C_ZERO, _C_ONE = range(10)
+_C_HALF, _C_EPS, _C_TINY, _C_SMALL, _C_INV_TAU, _C_INV_DT, _C_ND2, _C_ZERO, _C_ONE = range(9)
 
 
 def available() -> bool:
@@ -36,7 +38,7 @@ def available() -> bool:
 
 def _constants(dtype: np.dtype, time_horizon: float, dt: float, neighbor_dist: float) -> np.ndarray:
     return np.array(
-        [0.5, 1e30, RVO_EPSILON, np.finfo(dtype).tiny, 1e-30, 1.0 / time_horizon, 1.0 / dt,
+        [0.5, RVO_EPSILON, np.finfo(dtype).tiny, 1e-30, 1.0 / time_horizon, 1.0 / dt,
          neighbor_dist**2, 0.0, 1.0],
         dtype=dtype,
     )
@@ -221,11 +223,11 @@ def orca_step_numba(
     time_horizon: float,
     dt: float,
 ) -> Tensor:
-    """`navidiff.sim.orca.orca_step` on CPU tensors through the fused kernel (same arguments, same result)."""
-    if numba is None:
-        raise RuntimeError("env.orca.backend='numba' needs the numba package (pip install numba==0.68.1)")
-    if positions.device.type != "cpu":
-        raise ValueError(f"env.orca.backend='numba' runs on CPU tensors, got device {positions.device}")
+    """`navidiff.sim.orca.orca_step` on CPU tensors through the fused kernel (same arguments, same result).
+
+    Reached through ``orca_step(..., backend=...)``, whose `resolve_backend` has already refused a
+    missing numba or a non-CPU device with a message naming the field.
+    """
     dtype = positions.dtype
     arrays = [t.detach().to(dtype).contiguous().numpy() for t in (positions, velocities, pref_velocities,
                                                                   radius, max_speed)]

@@ -18,7 +18,7 @@ from torch import Tensor
 
 from navidiff.sim.config import EnvConfig
 
-__all__ = ["CANDIDATES_PER_ROUND", "Scene", "sample_scene", "redraw_goals", "sample_attributes"]
+__all__ = ["CANDIDATES_PER_ROUND", "PlacementError", "Scene", "sample_scene", "redraw_goals", "sample_attributes"]
 
 CANDIDATES_PER_ROUND = 8  # candidates per env and round; attempts per agent = 8 * max_placement_rounds
 
@@ -90,8 +90,12 @@ def _pick_first(cand: Tensor, ok: Tensor) -> tuple[Tensor, Tensor]:
     return ok.any(dim=-1), cand[torch.arange(cand.shape[0], device=cand.device), first]
 
 
-def _placement_error(cfg: EnvConfig, what: str, failed: int, batch: int) -> ValueError:
-    return ValueError(
+class PlacementError(ValueError):
+    """A scene the rejection sampler could not place (too many or too large agents for the arena)."""
+
+
+def _placement_error(cfg: EnvConfig, what: str, failed: int, batch: int) -> PlacementError:
+    return PlacementError(
         f"env: the scene cannot be placed: {what} found no free spot in {failed} of {batch} envs after "
         f"env.max_placement_rounds={cfg.max_placement_rounds} rounds of {CANDIDATES_PER_ROUND} candidates "
         f"(env.scenario={cfg.scenario!r}, env.num_humans={cfg.num_humans}, env.num_static={cfg.num_static}, "
@@ -173,7 +177,7 @@ def sample_scene(
     [-(R-1), R-1]^2, goal = position, rejected against every placed start and goal.
 
     Raises:
-        ValueError: an agent cannot be placed within ``max_placement_rounds`` in some env; the
+        PlacementError (a ValueError): an agent cannot be placed within ``max_placement_rounds`` in some env; the
             message names the fields and values involved.
     """
     device = torch.device(device)

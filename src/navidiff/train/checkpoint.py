@@ -21,8 +21,8 @@ import torch
 
 from navidiff.files import read_file
 
-__all__ = ["CHECKPOINT_KEYS", "CHECKPOINT_VERSION", "atomic_save", "load_checkpoint", "read_file", "state_digest",
-           "warm_start"]
+__all__ = ["CHECKPOINT_KEYS", "CHECKPOINT_VERSION", "atomic_save", "checkpoint_digest", "load_checkpoint", "read_file",
+           "report_resume", "state_digest", "warm_start"]
 
 CHECKPOINT_KEYS = (
     "actor", "critic", "optimizer", "iteration", "frames", "torch_rng", "env_rng", "sampler_rng",
@@ -69,6 +69,18 @@ def state_digest(**parts: Any) -> str:
     h = hashlib.sha256()
     _feed(h, parts)
     return h.hexdigest()[:16]
+
+
+def checkpoint_digest(snapshot: Mapping[str, Any]) -> str:
+    """`state_digest` of what a checkpoint restores: a loaded ``checkpoint.pt`` or a run's live snapshot
+    (the same keys; the file's ``config`` and ``version`` are not state and are left out)."""
+    return state_digest(**{k: v for k, v in snapshot.items() if k not in ("config", "version")})
+
+
+def report_resume(path: Path, snapshot: Mapping[str, Any]) -> None:
+    """Prints where a run resumed and the digest of its restored live state (`checkpoint_digest`)."""
+    print(f"resumed {path} at iteration {snapshot['iteration']} ({snapshot['frames']} frames); "
+          f"restored state digest {checkpoint_digest(snapshot)}", flush=True)
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:

@@ -39,8 +39,8 @@ from navidiff.deploy.policy import make_deploy_policy
 from navidiff.envs.factory import apply_threads
 from navidiff.models.factory import encoder_in_keys, make_encoder, observation_sizes
 from navidiff.models.condition import PREFERENCE_DIM
-from navidiff.models.heads import make_mlp
-from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, state_digest, warm_start
+from navidiff.models.heads import make_mlp, with_extra
+from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, report_resume, warm_start
 from navidiff.train.logging import make_logger
 from navidiff.train.loop import (
     check_seed, checkpoint_or_stop, episode_stats, finish, load_resumable, log_iteration, make_models,
@@ -72,8 +72,7 @@ class QValueNet(nn.Module):
 
     def forward(self, robot: torch.Tensor, agents: torch.Tensor, mask: torch.Tensor, is_static: torch.Tensor,
                 action: torch.Tensor, *extra: torch.Tensor) -> torch.Tensor:
-        feat = self.encoder(robot, agents, mask, is_static)[1]
-        return self.mlp(torch.cat([feat, action, *(e.to(feat.dtype) for e in extra)], dim=-1))
+        return self.mlp(with_extra(self.encoder(robot, agents, mask, is_static)[1], (action, *extra)))
 
 
 def make_qvalue(cfg: DictConfig, env: Any) -> ValueOperator:
@@ -186,6 +185,16 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
     state = {"iteration": 0, "frames": 0, "updates": 0, "best_success": -1.0, "seconds": 0.0, "wall_seconds": 0.0,
              "logger": {}}
     ckpt_path = run_dir / "checkpoint.pt"
+
+    def snapshot() -> dict[str, Any]:
+        """What checkpoint.pt holds besides config and version (the replay buffer included); the resume
+        digest hashes the same."""
+        return {**state, "actor": actor.state_dict(), "critic": qvalue.state_dict(), "loss": loss.state_dict(),
+                "optimizer": {k: o.state_dict() for k, o in optims.items()}, "torch_rng": torch.get_rng_state(),
+                "env_rng": env.base_env.get_rng_state(), "sampler_rng": torch.get_rng_state(),
+                "buffer": buffer[:] if len(buffer) else None,
+                "feedback": feedback.state_dict() if feedback is not None else None}
+
     if tr.resume and ckpt_path.exists():
         ckpt = load_resumable(ckpt_path, config)
         loss.load_state_dict(ckpt["loss"])
@@ -198,12 +207,7 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
         if feedback is not None:
             feedback.load_state_dict(ckpt["feedback"])
         state = {k: ckpt[k] for k in state}
-        digest = state_digest(actor=actor.state_dict(), critic=qvalue.state_dict(), loss=loss.state_dict(),
-                              optimizer={k: o.state_dict() for k, o in optims.items()}, torch_rng=torch.get_rng_state(),
-                              env_rng=env.base_env.get_rng_state(), buffer=buffer[:] if len(buffer) else None,
-                              feedback=feedback.state_dict() if feedback is not None else None, **state)
-        print(f"resumed {ckpt_path} at iteration {state['iteration']} ({state['frames']} frames); "
-              f"restored state digest {digest}", flush=True)
+        report_resume(ckpt_path, snapshot())
     elif algo.get("init_from"):
         src = warm_start(str(algo.init_from), {"actor": actor})
         print(f"SAC: actor from {algo.init_from} ({int(src['frames'])} frames); Q-networks, alpha and "
@@ -215,12 +219,7 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
 
     def save_checkpoint() -> None:
         state["logger"] = logger.state()
-        stored = buffer[:] if len(buffer) else None
-        atomic_save({**state, "actor": actor.state_dict(), "critic": qvalue.state_dict(), "loss": loss.state_dict(),
-                     "optimizer": {k: o.state_dict() for k, o in optims.items()}, "torch_rng": torch.get_rng_state(),
-                     "env_rng": env.base_env.get_rng_state(), "sampler_rng": torch.get_rng_state(),
-                     "buffer": stored, "feedback": feedback.state_dict() if feedback is not None else None,
-                     "config": config, "version": CHECKPOINT_VERSION}, ckpt_path)
+        atomic_save({**snapshot(), "config": config, "version": CHECKPOINT_VERSION}, ckpt_path)
 
     save_policy = make_policy_saver(deploy, config, state, run_dir)
 

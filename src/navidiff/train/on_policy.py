@@ -35,7 +35,7 @@ from navidiff.deploy.policy import make_deploy_policy
 from navidiff.envs.factory import apply_threads
 from navidiff.objectives.ppo import check_algo, frames_per_batch, normalize_advantage
 from navidiff.models.factory import make_eps_aux_loss
-from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, state_digest, warm_start
+from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, report_resume, warm_start
 from navidiff.train.logging import make_logger
 from navidiff.train.loop import (
     check_seed, checkpoint_or_stop, episode_stats, finish, load_resumable, log_iteration, make_models,
@@ -117,6 +117,13 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
     config = OmegaConf.to_container(cfg, resolve=True)
     state = {"iteration": 0, "frames": 0, "best_success": -1.0, "seconds": 0.0, "wall_seconds": 0.0, "logger": {}}
     ckpt_path = run_dir / "checkpoint.pt"
+
+    def snapshot() -> dict[str, Any]:
+        """What checkpoint.pt holds besides config and version; the resume digest hashes the same."""
+        return {**state, "actor": actor.state_dict(), "critic": critic.state_dict(), "optimizer": optim.state_dict(),
+                "torch_rng": torch.get_rng_state(), "env_rng": env.base_env.get_rng_state(),
+                "sampler_rng": sampler.get_state()}
+
     if tr.resume and ckpt_path.exists():
         ckpt = load_resumable(ckpt_path, config)
         actor.load_state_dict(ckpt["actor"])
@@ -126,11 +133,7 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
         env.base_env.set_rng_state(ckpt["env_rng"])
         sampler.set_state(ckpt["sampler_rng"])
         state = {k: ckpt[k] for k in state}
-        digest = state_digest(actor=actor.state_dict(), critic=critic.state_dict(), optimizer=optim.state_dict(),
-                              torch_rng=torch.get_rng_state(), env_rng=env.base_env.get_rng_state(),
-                              sampler_rng=sampler.get_state(), **state)
-        print(f"resumed {ckpt_path} at iteration {state['iteration']} ({state['frames']} frames); "
-              f"restored state digest {digest}", flush=True)
+        report_resume(ckpt_path, snapshot())
     elif tr.get("init_from"):
         src = warm_start(str(tr.init_from), {"actor": actor, "critic": critic})
         print(f"warm start: actor and critic from {tr.init_from} ({int(src['frames'])} frames, "
@@ -142,10 +145,7 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
 
     def save_checkpoint() -> None:
         state["logger"] = logger.state()
-        atomic_save({**state, "actor": actor.state_dict(), "critic": critic.state_dict(),
-                     "optimizer": optim.state_dict(), "torch_rng": torch.get_rng_state(),
-                     "env_rng": env.base_env.get_rng_state(), "sampler_rng": sampler.get_state(),
-                     "config": config, "version": CHECKPOINT_VERSION}, ckpt_path)
+        atomic_save({**snapshot(), "config": config, "version": CHECKPOINT_VERSION}, ckpt_path)
 
     save_policy = make_policy_saver(deploy, config, state, run_dir)
 
