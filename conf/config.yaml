@@ -27,7 +27,8 @@ navigate:  # recipes/navigate.py: the command run on test scenes (docs/language.
   episodes: 100  # test episodes (env.num_humans humans) run with the command's goal and preference
   gif: true  # also write an animated GIF of the first episode
 eval:  # the evaluation protocol (navidiff.eval.evaluate; design.md section 5)
-  episodes: 500  # test episodes per setting, all batched in one env seeded from the test stream
+  episodes: 500  # test episodes per setting, from the test seed stream (episode i is the same whatever the batching)
+  batch_size: null  # episodes stepped together (null: all of them); any value gives the same episodes and episodes.csv, smaller ones bound memory
   humans: [5, 10, 15]  # human counts of the settings (Table I columns)
   discomfort_dist: 0.25  # m, discomfort threshold of the metrics and of the social score
   gamma: 0.99  # discount of the reported return, exponent t * dt * v_pref (CrowdNav)

@@ -37,6 +37,16 @@ def one_thread() -> Iterator[None]:
     torch.set_num_threads(before)
 
 
+def first_keys(seed: int, b: int, episode: int = 0) -> "torch.Tensor":
+    """(b,) episode keys: episode ``episode`` of slots 0 .. b-1 under ``seed`` (navidiff.sim.rng)."""
+    import torch
+
+    from navidiff.sim.rng import episode_keys
+
+    slot = torch.arange(b)
+    return episode_keys(seed, slot, torch.full_like(slot, episode))
+
+
 def encoder_inputs(seed: int = 0, history: int = 4, batch: tuple[int, ...] = (3,), n: int = 5,
                    robot_dim: int = 9, agent_dim: int = 7) -> list["torch.Tensor"]:
     """Random encoder inputs: robot (*b, T, 9), agents (*b, T, N, 7), mask, is_static (*b, T, N) (no T if history 0).

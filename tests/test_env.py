@@ -223,3 +223,53 @@ def test_fixed_robot_goal_replaces_the_scenarios_goal_and_turns_the_heading() ->
     torch.testing.assert_close(f[:, 8], torch.atan2(d[:, 1], d[:, 0]))
     with pytest.raises(ValueError, match=r"env.robot.goal=.*two finite numbers"):
         make_env(make_env_config(["env=tiny", "env.robot.goal=[1.0,nan]"]), transforms=False)
+
+
+def _stepped(env: CrowdNavEnv, steps: int) -> list[TensorDictBase]:
+    """`steps` auto-resetting steps with the same per-env command (standing still: humans end episodes)."""
+    td, out = env.reset(), []
+    for _ in range(steps):
+        td[keys.ACTION] = torch.zeros(env.batch_size[0], 2)
+        stepped, td = env.step_and_maybe_reset(td)
+        out.append(stepped.clone())
+    return out
+
+
+def test_episodes_do_not_depend_on_the_number_of_envs() -> None:
+    """Envs 0-2 of a 3-env and of a 7-env batch run the same episodes, the resets after their ends
+    included: env b's j-th episode depends on (seed, b, j) alone. Preferences are drawn per episode."""
+    pref = PreferenceConfig(social_distance_range=(0.1, 1.0), sides=(-1, 0, 1), speed_fraction_range=(0.5, 1.0))
+    cfg = tiny(preference=pref, time_limit=2.5)  # 10-step episodes: several resets per env
+    small, large = (_stepped(CrowdNavEnv(cfg, batch_size=b, seed=5), 45) for b in (3, 7))
+    for a, b in zip(small, large):
+        for key in (*OBS_KEYS, keys.REWARD, keys.DONE):
+            x = a["next", key] if key in (keys.REWARD, keys.DONE) else a[key]
+            y = b["next", key] if key in (keys.REWARD, keys.DONE) else b[key]
+            assert torch.equal(x, y[:3]), key
+    assert int(sum(s["next", keys.DONE].sum() for s in small)) >= 9  # episodes really ended and reset
+    other = _stepped(CrowdNavEnv(cfg, batch_size=3, seed=6), 1)
+    assert not torch.equal(other[0][keys.AGENTS], small[0][keys.AGENTS])
+
+
+def test_rng_state_continues_every_slot_stream() -> None:
+    """A restored env (a resumed training) starts each slot's next episode, as the original would."""
+    env = CrowdNavEnv(tiny(time_limit=2.5), batch_size=4, seed=2)
+    _stepped(env, 23)
+    state = env.get_rng_state()
+    assert state["episode"].tolist() == (env.episode_index + 1).tolist() and (state["episode"] >= 2).all()
+    fresh = CrowdNavEnv(tiny(time_limit=2.5), batch_size=4, seed=2)
+    fresh.set_rng_state(state)
+    assert torch.equal(fresh.reset()[keys.AGENTS], env.reset()[keys.AGENTS])
+    with pytest.raises(ValueError, match=r"env RNG state holds 4 slots, this env has 3"):
+        CrowdNavEnv(tiny(), batch_size=3, seed=2).set_rng_state(state)
+    with pytest.warns(RuntimeWarning, match="before per-episode scene keys"):
+        fresh.set_rng_state({"scene": torch.zeros(5056, dtype=torch.uint8)})
+
+
+def test_an_env_with_first_slot_runs_those_slots_episodes() -> None:
+    whole = CrowdNavEnv(tiny(), batch_size=9, seed=4).reset()
+    tail = CrowdNavEnv(tiny(), batch_size=4, seed=4, first_slot=5).reset()
+    for key in OBS_KEYS:
+        assert torch.equal(tail[key], whole[key][5:]), key
+    with pytest.raises(ValueError, match=r"first_slot=-1: expected an integer >= 0"):
+        CrowdNavEnv(tiny(), batch_size=2, first_slot=-1)

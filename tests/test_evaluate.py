@@ -46,6 +46,26 @@ def test_same_run_twice_gives_identical_numbers(orca_run, tmp_path):
     assert (out / "episodes.csv").read_text() == (tmp_path / "episodes.csv").read_text()
 
 
+@pytest.mark.parametrize("policy", ["orca", "social_force"])
+def test_any_eval_batch_size_writes_the_same_episodes(orca_run, tmp_path, policy):
+    """eval.batch_size 12 (all at once), 5 and 7 (a last chunk of 2 / 5) run the same test episodes:
+    identical episodes.csv and metrics. Episode i is slot i's first episode of the test stream."""
+    if policy == "orca":
+        _, out, _ = orca_run
+        ref = out
+    else:
+        cfg = _cfg("policy=social_force")
+        ref = tmp_path / "all"
+        evaluate(_policy(cfg, policy), cfg, ref, policy_name=policy, progress=False)
+    for bs in (5, 7):
+        cfg = _cfg(f"policy={policy}", f"eval.batch_size={bs}")
+        evaluate(_policy(cfg, policy), cfg, tmp_path / str(bs), policy_name=policy, progress=False)
+        assert (tmp_path / str(bs) / "episodes.csv").read_text() == (ref / "episodes.csv").read_text(), bs
+        a = json.loads((ref / "metrics.json").read_text())["settings"]
+        b = json.loads((tmp_path / str(bs) / "metrics.json").read_text())["settings"]
+        assert a == b, bs
+
+
 def test_every_policy_sees_the_same_test_episodes():
     cfg = _cfg()
     rec = {name: evaluate_setting(_policy(cfg, name), cfg, 3, 12)[2] for name in ("linear", "orca")}
@@ -217,6 +237,7 @@ def test_a_policy_trained_for_another_robot_is_refused_naming_each_field(tmp_pat
     ("eval.test_preference=[0.25,5,1]", "eval.test_preference"),
     ("eval.preferences=all", "eval.preferences='all': allowed: default, grid"),
     ("eval.gif=maybe", "eval.gif='maybe': must be true or false"),
+    ("eval.batch_size=0", "eval.batch_size=0: must be null (all episodes in one batch) or an integer >= 1"),
 ])
 def test_eval_fields_fail_at_start_up_naming_the_field(override, message):
     from navidiff.eval.config_check import check_eval_config

@@ -1,11 +1,12 @@
 """Drift detector: the ORCA and social-force robots on 100 fixed test episodes give the recorded outcomes.
 
-The counts were recorded on 2026-12-18 (torch 2.13.0+cpu, numba 0.68.1) with the default config
+The counts were recorded on 2026-12-20 (torch 2.13.0+cpu, numba 0.68.1; re-recorded when scenes became
+functions of their episode keys, navidiff.sim.rng) with the default config
 (env=navistar, `eval.test_preference` aside: this calls `evaluate_setting` directly). Any change to the
 simulator, the scenes, the test seeds, ORCA, social force or the robots' policies that changes one
 episode's outcome changes a count. float64 runs agree between the ORCA backends; in float32 the two
 backends round differently and the chaotic crowd amplifies it (social force at 10 humans: 83 vs 82
-successes), so float32 is pinned for the default backend only. If a change is intended, rerun
+successes before 2026-12-20), so float32 is pinned for the default backend only. If a change is intended, rerun
 `_outcomes` and record the new counts with the reason in the commit message.
 """
 from __future__ import annotations
@@ -21,10 +22,10 @@ pytestmark = pytest.mark.usefixtures("one_thread")
 
 # (dtype, policy) -> {humans: (successes, collisions, timeouts)} over 100 test episodes
 RECORDED = {
-    ("float32", "orca"): {5: (56, 44, 0), 10: (52, 48, 0)},
-    ("float32", "social_force"): {5: (85, 15, 0), 10: (83, 17, 0)},
-    ("float64", "orca"): {5: (53, 47, 0), 10: (45, 55, 0)},
-    ("float64", "social_force"): {5: (88, 12, 0), 10: (80, 20, 0)},
+    ("float32", "orca"): {5: (68, 32, 0), 10: (37, 63, 0)},
+    ("float32", "social_force"): {5: (86, 14, 0), 10: (84, 16, 0)},
+    ("float64", "orca"): {5: (62, 38, 0), 10: (41, 59, 0)},
+    ("float64", "social_force"): {5: (89, 11, 0), 10: (79, 21, 0)},
 }
 
 

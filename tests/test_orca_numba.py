@@ -8,6 +8,7 @@ import dataclasses
 import pytest
 import torch
 
+from conftest import first_keys
 from navidiff.policies.factory import make_orca_policy
 from navidiff.sim.config import EnvConfig, OrcaConfig
 from navidiff.sim.core import CrowdSim
@@ -81,7 +82,7 @@ def test_env_trajectories_agree_between_backends():
     sims, gens = {}, {}
     for backend in ("torch", "numba"):
         cfg = dataclasses.replace(EnvConfig(), num_humans=10, orca=OrcaConfig(backend=backend))
-        sims[backend], gens[backend] = CrowdSim(cfg, 16, dtype=torch.float64), torch.Generator().manual_seed(0)
+        sims[backend], gens[backend] = CrowdSim(cfg, 16, dtype=torch.float64), first_keys(0, 16)
         sims[backend].reset(gens[backend])
         assert sims[backend].orca_backend == backend
     action = torch.full((16, 2), 0.3, dtype=torch.float64)

@@ -9,7 +9,7 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
-from conftest import shared_data_path
+from conftest import shared_data_path, first_keys
 from navidiff import keys
 from navidiff.envs import CrowdNavEnv
 from navidiff.envs.factory import make_env, make_env_config, to_env_config
@@ -103,8 +103,8 @@ def test_presence_matches_recording(scene: str) -> None:
 def test_env_state_follows_the_tables_and_the_raw_rows() -> None:
     cfg = replay_cfg("zara1")
     sim = CrowdSim(cfg, batch_size=6)
-    gen = torch.Generator().manual_seed(3)
-    sim.reset(gen)
+    key = first_keys(3, 6)
+    sim.reset(key)
     name, rows = raw("zara1")
     tr = sim.replay
     start = sim.replay_index.clone()
@@ -123,13 +123,13 @@ def test_env_state_follows_the_tables_and_the_raw_rows() -> None:
                 assert got.shape[0] == len(here)
                 for _, ped, x, y in here:
                     assert torch.isclose(got, torch.tensor([x, y], dtype=torch.float64), atol=1e-5).all(-1).any()
-        sim.step(torch.zeros(6, 2), gen)
+        sim.step(torch.zeros(6, 2), key)
 
 
 def test_humans_ignore_the_robot() -> None:
     cfg = replay_cfg("zara1")
     still, driven = CrowdSim(cfg, 8), CrowdSim(cfg, 8)
-    g1, g2 = torch.Generator().manual_seed(0), torch.Generator().manual_seed(0)
+    g1 = g2 = first_keys(0, 8)
     still.reset(g1)
     driven.reset(g2)
     hits = torch.zeros(8, dtype=torch.bool)
@@ -193,13 +193,13 @@ def test_straight_line_robot_full_episodes(scene: str) -> None:
 
 def test_partial_reset_keeps_other_envs() -> None:
     sim = CrowdSim(replay_cfg("hotel"), 6)
-    gen = torch.Generator().manual_seed(1)
-    sim.reset(gen)
+    key = first_keys(1, 6)
+    sim.reset(key)
     for _ in range(3):
-        sim.step(torch.zeros(6, 2), gen)
+        sim.step(torch.zeros(6, 2), key)
     before, idx = sim.state.clone(), sim.replay_index.clone()
     flag = torch.tensor([True, False, False, True, False, False])
-    sim.reset(gen, flag)
+    sim.reset(first_keys(1, 6, episode=1)[flag], flag)
     assert torch.equal(sim.replay_index[~flag], idx[~flag])
     assert torch.equal(sim.state.pos[~flag], before.pos[~flag])
     assert (sim.state.step_count[flag] == 0).all() and (sim.replay_index[flag] != idx[flag]).all()

@@ -28,7 +28,7 @@ TINY = ["experiment=navidiff", "env=tiny", "env.num_humans=3", "model.encoder.d_
         "pretrain.rollout_steps=10", "pretrain.total_frames=80", "algo.seed_frames=200", "algo.num_interact=200",
         "algo.queries_per_round=20", "algo.max_feedback=60", "algo.segment_length=8", "algo.reward_epochs=5",
         "eval.episodes=4", "eval.humans=[2,3]", "eval.bootstrap=10", "train.progress=false", "train.eval_every=10",
-        "train.eval_episodes=4", "train.checkpoint_every=5", "logger=csv"]
+        "train.eval_episodes=4", "algo.val_episodes=4", "train.checkpoint_every=5", "logger=csv"]
 
 
 def _cfg(*extra: str):
@@ -176,6 +176,9 @@ def test_sigkilled_rlhf_stage_resumes_weights_optimizers_buffer_and_feedback(tmp
     shutil.copy(run / "checkpoint.pt", tmp_path / "killed.pt")
     ck = load_checkpoint(tmp_path / "killed.pt")
     assert ck["feedback"]["trained"] and len(ck["buffer"]) == ck["frames"]
+    # the file holds the frames collected, not the buffer's preallocated capacity (algo.buffer_size 200k rows)
+    held = sum(v.numel() * v.element_size() for v in ck["buffer"].values(True, True))
+    assert (tmp_path / "killed.pt").stat().st_size < held + 5_000_000
     expected = checkpoint_digest(ck)
     out = subprocess.run([*cmd, "train.max_iterations=1"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=300,
                          env={"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"})
@@ -190,3 +193,73 @@ def test_segment_tail_pad_is_checked_at_start_up() -> None:
     check_rlhf(_cfg("algo.segment_tail_pad=7").algo)  # H - 1 with segment_length 8
     with pytest.raises(ValueError, match=r"algo.segment_tail_pad=8: must be an integer in \[0, segment_length - 1 = 7\]"):
         check_rlhf(_cfg("algo.segment_tail_pad=8").algo)
+
+
+def _val(success: float, ret: float) -> dict:
+    return {"success_rate": success, "collision_rate": 1.0 - success, "timeout_rate": 0.0, "discounted_return": ret,
+            "navigation_time": 10.0, "social_score": 50.0, "episodes": 4}
+
+
+def test_best_policy_rules_by_hand() -> None:
+    from navidiff.train.loop import BEST_STATE, is_new_best
+
+    state = {"iteration": 0, **BEST_STATE}
+    seq = [(0, 0.90, 1.0, True), (10, 0.95, 0.5, False), (20, 0.885, 3.0, False), (30, 0.89, 2.0, True),
+           (40, 0.99, 2.0, False), (50, 0.90, 2.5, True)]  # floor 0.89; ties in return keep the earlier
+    for it, s, r, want in seq:
+        state["iteration"] = it
+        assert is_new_best(_val(s, r), state, "return", 0.01) is want, it
+    assert state["best_iteration"] == 50 and state["best_return"] == 2.5 and abs(state["success_floor"] - 0.89) < 1e-12
+    state = {"iteration": 0, **BEST_STATE}
+    for it, s, want in [(10, 0.5, True), (20, 0.5, False), (30, 0.7, True), (40, 0.6, False)]:
+        state["iteration"] = it
+        assert is_new_best(_val(s, -5.0), state, "success", 0.01) is want, it
+    assert state["best_iteration"] == 30 and state["best_success"] == 0.7
+    assert not is_new_best({"success_rate": None}, state, "success", 0.0)  # no finished episode: no candidate
+
+
+@pytest.mark.parametrize("field,value,message", [
+    ("algo.best_by", "reward", r"algo.best_by='reward': allowed: success, return"),
+    ("algo.val_episodes", 0, r"algo.val_episodes=0: must be null \(train.eval_episodes\) or an integer >= 1"),
+    ("algo.best_success_tolerance", 2, r"algo.best_success_tolerance=2: must be a success-rate difference in \[0, 1\]"),
+    ("algo.test_policy", "newest", r"algo.test_policy='newest': allowed: null \(train.test_policy\), last, best"),
+])
+def test_best_policy_fields_are_checked_at_start_up(field, value, message) -> None:
+    from navidiff.train.off_policy import check_sac
+
+    with pytest.raises(ValueError, match=message):
+        check_sac(_cfg(f"{field}={value}").algo)
+
+
+@pytest.mark.parametrize("later,best", [(0.5, 0), (0.9, 10)])
+def test_pretrained_policy_is_the_first_best_candidate(tmp_path, monkeypatch, later, best) -> None:
+    """Validation is faked: the pre-trained policy validates at success 0.9 / return 1; every fine-tuned
+    candidate at ``later`` / return 5. Below the floor (0.89) the pre-trained policy stays policy_best.pt and is
+    what the final evaluation tests; at 0.9 the first fine-tuned candidate (iteration 10) replaces it."""
+    import navidiff.train.loop as loop
+
+    monkeypatch.setenv("WANDB_MODE", "disabled")
+    calls = []
+
+    def fake_validate(policy, cfg, episodes, humans=None):
+        calls.append(episodes)
+        return _val(0.9, 1.0) if len(calls) <= 2 else _val(later, 5.0)  # the PPO stage's, the pre-trained
+
+    monkeypatch.setattr(loop, "validate", fake_validate)
+    run = tmp_path / "run"
+    result = run_training(_cfg(f"run_dir={run}", "algo.val_episodes=7", "algo.best_by=return"))
+    assert result["finished"] and result["best_iteration"] == best
+    # the PPO stage once on train.eval_episodes, then the pre-trained policy and iterations 10 and 20 on val_episodes
+    assert calls == [4, 7, 7, 7]
+    saved = torch.load(run / "policy_best.pt", weights_only=False)
+    assert saved["iteration"] == best
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["tested"] == f"policy_best.pt (iteration {best})"
+    if best == 0:  # the weights are the PPO stage's, untouched by SAC
+        pre = load_checkpoint(run / "pretrain" / "checkpoint.pt")["actor"]
+        mine = saved["policy"].state_dict()
+        for k, v in pre.items():
+            match = [m for m in mine if m.endswith(k)]
+            assert match and torch.equal(mine[match[0]], v), k
+        last = load_checkpoint(run / "checkpoint.pt")["actor"]
+        assert any(not torch.equal(last[k], pre[k]) for k in pre)  # while SAC did move the actor

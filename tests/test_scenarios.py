@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from navidiff.sim.config import EnvConfig
+from navidiff.sim.rng import episode_keys
 from navidiff.sim.scenarios import Scene, redraw_goals, sample_scene
 
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
@@ -15,8 +16,10 @@ BATCH = 10_000
 EPS = 1e-9  # float64 round-off allowance on the distance checks
 
 
-def _gen(seed: int) -> torch.Generator:
-    return torch.Generator().manual_seed(seed)
+def _keys(seed: int, b: int, device: str = "cpu") -> torch.Tensor:
+    """The first episodes of slots 0 .. b-1 under ``seed``."""
+    slot = torch.arange(b, device=device)
+    return episode_keys(seed, slot, torch.zeros_like(slot))
 
 
 def _pair_gap(a: torch.Tensor, ra: torch.Tensor, b: torch.Tensor, rb: torch.Tensor) -> torch.Tensor:
@@ -61,7 +64,7 @@ def _assert_on_circle_within_noise(p: torch.Tensor, cfg: EnvConfig) -> None:
 @pytest.mark.parametrize("randomize", [False, True])
 def test_circle_crossing(randomize: bool) -> None:
     cfg = EnvConfig(num_humans=10, randomize_attributes=randomize)
-    scene = sample_scene(_gen(0), cfg, BATCH, "cpu", torch.float64)
+    scene = sample_scene(_keys(0, BATCH), cfg, torch.float64)
     assert scene.pos.shape == (BATCH, 10, 2) and scene.mask.all() and not scene.is_static.any()
     _assert_robot(scene, cfg)
     assert torch.equal(scene.goal, -scene.pos)
@@ -86,7 +89,7 @@ def test_circle_crossing(randomize: bool) -> None:
 
 def test_static_obstacles() -> None:
     cfg = EnvConfig(num_humans=10, num_static=4, randomize_attributes=True)
-    scene = sample_scene(_gen(1), cfg, BATCH, "cpu", torch.float64)
+    scene = sample_scene(_keys(1, BATCH), cfg, torch.float64)
     assert scene.pos.shape == (BATCH, 14, 2)
     assert not scene.is_static[:, :10].any() and scene.is_static[:, 10:].all()
     st = scene.is_static
@@ -104,7 +107,7 @@ def test_static_obstacles() -> None:
 
 def test_square_crossing() -> None:
     cfg = EnvConfig(num_humans=10, scenario="square_crossing")
-    scene = sample_scene(_gen(2), cfg, BATCH, "cpu", torch.float64)
+    scene = sample_scene(_keys(2, BATCH), cfg, torch.float64)
     _assert_robot(scene, cfg)
     half = cfg.square_width / 2
     assert scene.pos.abs().max() <= half and scene.goal.abs().max() <= half
@@ -118,8 +121,8 @@ def test_square_crossing() -> None:
 
 def test_seeds_are_reproducible() -> None:
     cfg = EnvConfig(num_humans=5, num_static=2, randomize_attributes=True)
-    a, b = (sample_scene(_gen(7), cfg, 64, "cpu", torch.float32) for _ in range(2))
-    c = sample_scene(_gen(8), cfg, 64, "cpu", torch.float32)
+    a, b = (sample_scene(_keys(7, 64), cfg, torch.float32) for _ in range(2))
+    c = sample_scene(_keys(8, 64), cfg, torch.float32)
     for f in dataclasses.fields(Scene):
         assert torch.equal(getattr(a, f.name), getattr(b, f.name)), f.name
     assert not torch.equal(a.pos, c.pos) and not torch.equal(a.robot_pos, c.robot_pos)
@@ -128,26 +131,26 @@ def test_seeds_are_reproducible() -> None:
 def test_impossible_scene_raises() -> None:
     cfg = EnvConfig(num_humans=60, circle_radius=2.0, max_placement_rounds=20)
     with pytest.raises(ValueError, match="cannot be placed") as err:
-        sample_scene(_gen(0), cfg, 4, "cpu", torch.float32)
+        sample_scene(_keys(0, 4), cfg, torch.float32)
     msg = str(err.value)
     assert "env.num_humans=60" in msg and "env.circle_radius=2.0" in msg
     with pytest.raises(ValueError, match="env.scenario"):
-        sample_scene(_gen(0), EnvConfig(scenario="spiral"), 4, "cpu", torch.float32)
+        sample_scene(_keys(0, 4), EnvConfig(scenario="spiral"), torch.float32)
 
 
 @pytest.mark.parametrize("scenario", ["circle_crossing", "square_crossing"])
 def test_redraw_goals(scenario: str) -> None:
     cfg = EnvConfig(num_humans=10, num_static=3, scenario=scenario, randomize_attributes=True)
     b = 2000
-    gen = _gen(3)
-    scene = sample_scene(gen, cfg, b, "cpu", torch.float64)
+    key = _keys(3, b)
+    scene = sample_scene(key, cfg, torch.float64)
     mask = scene.mask.clone()
     mask[:, 9] = False  # one padded slot: zero state, never touched
     pos = torch.where(mask[..., None], scene.pos, 0.0)
     goal = torch.where(mask[..., None], scene.goal, 0.0)
     radius = torch.where(mask, scene.radius, 0.0)
-    which = torch.rand(b, 13, generator=gen) < 0.5  # flags static obstacles and pads too
-    new = redraw_goals(gen, cfg, pos, goal, radius, mask, scene.is_static, which,
+    which = torch.rand(b, 13, generator=torch.Generator().manual_seed(3)) < 0.5  # flags static obstacles, pads too
+    new = redraw_goals(key, torch.full((b,), 7), cfg, pos, goal, radius, mask, scene.is_static, which,
                        robot_pos=scene.robot_pos, robot_goal=scene.robot_goal)
     changed = (new != goal).any(-1)
     eligible = which & mask & ~scene.is_static
@@ -174,14 +177,43 @@ def test_redraw_goals(scenario: str) -> None:
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_dtype_and_device(device: str, dtype: torch.dtype) -> None:
     cfg = EnvConfig(num_humans=5, num_static=1)
-    scene = sample_scene(_gen(0), cfg, 16, device, dtype)
+    scene = sample_scene(_keys(0, 16, device), cfg, dtype)
     for f in dataclasses.fields(Scene):
         t = getattr(scene, f.name)
         assert t.device.type == device, f.name
         assert t.dtype == (torch.bool if f.name in ("is_static", "mask") else dtype), f.name
     which = torch.ones_like(scene.mask)
-    new = redraw_goals(_gen(1), cfg, scene.pos, scene.goal, scene.radius, scene.mask, scene.is_static, which)
+    step = torch.ones(16, dtype=torch.int64, device=device)
+    new = redraw_goals(_keys(1, 16, device), step, cfg, scene.pos, scene.goal, scene.radius, scene.mask,
+                       scene.is_static, which)
     assert new.dtype == dtype and new.device.type == device
-    # a CPU generator gives the same scene on every device
-    ref = sample_scene(_gen(0), cfg, 16, "cpu", dtype)
-    assert torch.equal(scene.pos.cpu(), ref.pos)
+    # the episode keys give the same scene on every device (integer hashing; cos / sin within rounding)
+    ref = sample_scene(_keys(0, 16), cfg, dtype)
+    torch.testing.assert_close(scene.pos.cpu(), ref.pos, rtol=0, atol=1e-5 if dtype == torch.float32 else 1e-12)
+
+
+@pytest.mark.parametrize("scenario", ["circle_crossing", "square_crossing"])
+def test_a_scene_depends_on_its_episode_key_alone(scenario: str) -> None:
+    """Rows of one batch, a smaller batch, a shuffled batch and single-row calls give the same scenes,
+    and so do goal re-draws: a scene is a function of its key, not of the batch around it."""
+    cfg = EnvConfig(num_humans=10, num_static=2, scenario=scenario, randomize_attributes=True)
+    key = _keys(11, 40)
+    full = sample_scene(key, cfg, torch.float64)
+    perm = torch.randperm(40, generator=torch.Generator().manual_seed(0))
+    shuffled = sample_scene(key[perm], cfg, torch.float64)
+    few = sample_scene(key[[5, 17]], cfg, torch.float64)
+    one = sample_scene(key[17:18], cfg, torch.float64)
+    for f in dataclasses.fields(Scene):
+        x = getattr(full, f.name)
+        assert torch.equal(getattr(shuffled, f.name), x[perm]), f.name
+        assert torch.equal(getattr(few, f.name), x[[5, 17]]), f.name
+        assert torch.equal(getattr(one, f.name), x[17:18]), f.name
+    which = torch.ones_like(full.mask)
+    step = torch.arange(40)
+    args = (full.pos, full.goal, full.radius, full.mask, full.is_static, which)
+    new = redraw_goals(key, step, cfg, *args, robot_pos=full.robot_pos, robot_goal=full.robot_goal)
+    sub = redraw_goals(key[perm], step[perm], cfg, *(a[perm] for a in args), robot_pos=full.robot_pos[perm],
+                       robot_goal=full.robot_goal[perm])
+    assert torch.equal(sub, new[perm])
+    later = redraw_goals(key, step + 1, cfg, *args, robot_pos=full.robot_pos, robot_goal=full.robot_goal)
+    assert not torch.equal(later, new)  # another step, other draws

@@ -9,6 +9,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
+from conftest import first_keys
 from navidiff import keys
 from navidiff.sim.collision import pairwise_swept_distance, pre_step_distance, swept_distance
 from navidiff.sim.config import EnvConfig, RewardConfig, RobotConfig
@@ -54,7 +55,6 @@ def make_sim(dtype: torch.dtype = F64, batch: int = 1, **fields: object) -> Crow
     return CrowdSim(dataclasses.replace(EnvConfig(), **fields), batch, dtype=dtype)
 
 
-GEN = torch.Generator().manual_seed(0)
 
 
 # --- kinematics ----------------------------------------------------------------------------------
@@ -81,7 +81,7 @@ def test_unicycle_hand_case() -> None:
 def test_unicycle_in_sim_moves_along_new_heading() -> None:
     sim = make_sim(robot=RobotConfig(kinematics="unicycle"))
     place(sim, [0.0, 0.0], [5.0, 5.0], [[50.0, 50.0]], [[50.0, 50.0]], [True])
-    sim.step(t([[1.0, math.pi]]), GEN)  # theta 0 -> pi/4, then 0.25 m along it
+    sim.step(t([[1.0, math.pi]]), first_keys(0, sim.batch_size))  # theta 0 -> pi/4, then 0.25 m along it
     s = 0.25 / math.sqrt(2)
     torch.testing.assert_close(sim.state.robot_pos, t([[s, s]]))
     torch.testing.assert_close(sim.state.robot_theta, t([math.pi / 4]))
@@ -103,7 +103,7 @@ def test_swept_distance_crossing_pair_hand_computed() -> None:
     # the same crossing through the simulator (a lone ORCA human walks at its preferred velocity)
     sim = make_sim(time_step=1.5, num_humans=1, goal_change_interval=0.0, end_goal_change_prob=0.0)
     place(sim, [0.0, 0.0], [10.0, 0.0], [[2.0, 1.0]], [[-30.0, 1.0]], [False])
-    res = sim.step(t([[1.0, 0.0]]), GEN)
+    res = sim.step(t([[1.0, 0.0]]), first_keys(0, sim.batch_size))
     torch.testing.assert_close(sim.state.vel, t([[[-1.0, 0.0]]]))
     torch.testing.assert_close(res.d_min, t([0.4]))
     assert not res.terminated.item()
@@ -130,7 +130,7 @@ def test_robot_into_static_human_collides_on_the_expected_step(mode: str) -> Non
     sim = make_sim(collision_check=mode, num_humans=0, num_static=1)
     place(sim, [0.0, 0.0], [10.0, 0.0], [[2.0, 0.0]], [[2.0, 0.0]], [True])
     for k in range(1, 10):
-        res = sim.step(t([[1.0, 0.0]]), GEN)
+        res = sim.step(t([[1.0, 0.0]]), first_keys(0, sim.batch_size))
         torch.testing.assert_close(sim.state.vel, torch.zeros(1, 1, 2, dtype=F64))  # never moves
         if res.terminated.item():
             break
@@ -145,13 +145,13 @@ def test_pre_step_discomfort_uses_pre_step_distance() -> None:
     # robot from (0, 0) to (0.25, 0), static human at (0.95, 0): pre-step 0.35, swept 0.1
     sim = make_sim(collision_check="pre_step", num_humans=0, num_static=1)
     place(sim, [0.0, 0.0], [0.0, 10.0], [[0.95, 0.0]], [[0.95, 0.0]], [True])
-    res = sim.step(t([[1.0, 0.0]]), GEN)
+    res = sim.step(t([[1.0, 0.0]]), first_keys(0, sim.batch_size))
     torch.testing.assert_close(res.d_min, t([0.1]))
     # no discomfort (0.35 >= 0.25): progress 2 * (10 - sqrt(10^2 + 0.25^2))
     assert res.reward.item() == pytest.approx(2 * (10.0 - math.hypot(10.0, 0.25)))
     sim = make_sim(num_humans=0, num_static=1)  # swept: discomfort (0.1 - 0.25) * 10 * 0.25
     place(sim, [0.0, 0.0], [0.0, 10.0], [[0.95, 0.0]], [[0.95, 0.0]], [True])
-    assert sim.step(t([[1.0, 0.0]]), GEN).reward.item() == pytest.approx((0.1 - 0.25) * 10 * 0.25)
+    assert sim.step(t([[1.0, 0.0]]), first_keys(0, sim.batch_size)).reward.item() == pytest.approx((0.1 - 0.25) * 10 * 0.25)
 
 
 # --- success, timeout ----------------------------------------------------------------------------
@@ -159,7 +159,7 @@ def test_pre_step_discomfort_uses_pre_step_distance() -> None:
 def test_reaching_goal_succeeds_and_terminates(reward: str) -> None:
     sim = make_sim(num_humans=0, num_static=1, reward=reward_preset(reward))
     place(sim, [0.0, 0.0], [0.4, 0.0], [[50.0, 50.0]], [[50.0, 50.0]], [True])
-    res = sim.step(t([[1.0, 0.0]]), GEN)  # ends at 0.25: 0.15 m from the goal < radius 0.3
+    res = sim.step(t([[1.0, 0.0]]), first_keys(0, sim.batch_size))  # ends at 0.25: 0.15 m from the goal < radius 0.3
     assert res.terminated.item() and not res.truncated.item()
     assert res.event.item() == keys.EVENT_SUCCESS
     assert res.reward.item() == pytest.approx(10.0 if reward == "navistar" else 1.0)
@@ -170,9 +170,9 @@ def test_timeout_only_without_terminal_event() -> None:
     place(sim, [0.0, 0.0], [10.0, 0.0], [[50.0, 0.0]], [[50.0, 0.0]], [True])
     sim.state.pos[1] = t([[1.45, 0.0]])  # env 1 hits the obstacle on step 4 (swept 0.85 - 1.0 < 0)
     for _ in range(3):
-        res = sim.step(t([[1.0, 0.0], [1.0, 0.0]]), GEN)
+        res = sim.step(t([[1.0, 0.0], [1.0, 0.0]]), first_keys(0, sim.batch_size))
         assert not (res.terminated | res.truncated).any()
-    res = sim.step(t([[1.0, 0.0], [1.0, 0.0]]), GEN)
+    res = sim.step(t([[1.0, 0.0], [1.0, 0.0]]), first_keys(0, sim.batch_size))
     assert res.truncated.tolist() == [True, False] and res.terminated.tolist() == [False, True]
     assert res.event.tolist() == [keys.EVENT_TIMEOUT, keys.EVENT_COLLISION]
     assert res.reward[0].item() == pytest.approx(2 * 0.25)  # the timeout step keeps its progress term
@@ -209,7 +209,7 @@ def test_robot_visibility_changes_human_motion_only_when_visible(policy: str) ->
     def human_vel(visible: bool, robot_x: float) -> torch.Tensor:
         sim = make_sim(human_policy=policy, num_humans=1, robot=RobotConfig(visible=visible))
         place(sim, [robot_x, 0.0], [robot_x, 5.0], [[0.0, 0.0]], [[5.0, 0.0]], [False])
-        sim.step(t([[0.0, 0.0]]), GEN)
+        sim.step(t([[0.0, 0.0]]), first_keys(0, sim.batch_size))
         return sim.state.vel[0, 0]
 
     alone = human_vel(False, 100.0)
@@ -223,7 +223,7 @@ def test_orca_preferred_velocity_and_static_agents() -> None:
     # far apart: ORCA returns the preferred velocity d/|d| if |d| > 1 else d
     place(sim, [0.0, -40.0], [0.0, 40.0], [[0.0, 0.0], [30.0, 0.0], [-30.0, 0.0]],
           [[3.0, 4.0], [30.4, 0.3], [-20.0, 0.0]], [False, False, True])
-    sim.step(t([[0.0, 0.0]]), GEN)
+    sim.step(t([[0.0, 0.0]]), first_keys(0, sim.batch_size))
     torch.testing.assert_close(sim.state.vel, t([[[0.6, 0.8], [0.4, 0.3], [0.0, 0.0]]]))
     torch.testing.assert_close(sim.state.pos[0, 2], t([-30.0, 0.0]))
 
@@ -231,7 +231,7 @@ def test_orca_preferred_velocity_and_static_agents() -> None:
 def test_goal_redraw_on_arrival_and_periodic() -> None:
     sim = make_sim(num_humans=2, goal_change_interval=0.0, end_goal_change_prob=1.0)
     place(sim, [0.0, -40.0], [0.0, 40.0], [[0.0, 0.0], [5.0, 0.0]], [[0.1, 0.0], [5.0, 6.0]], [False, False])
-    sim.step(t([[0.0, 0.0]]), torch.Generator().manual_seed(1))
+    sim.step(t([[0.0, 0.0]]), first_keys(1, 1))
     goal = sim.state.goal[0]
     assert not torch.allclose(goal[0], t([0.1, 0.0]))  # arrived -> new goal
     assert goal[0].norm().item() == pytest.approx(9.0, abs=0.75)  # a circle-crossing point
@@ -239,11 +239,11 @@ def test_goal_redraw_on_arrival_and_periodic() -> None:
     # periodic: every 0.5 s with probability 1, the timer restarts at each change
     sim = make_sim(num_humans=2, goal_change_interval=0.5, goal_change_prob=1.0, end_goal_change_prob=0.0)
     place(sim, [0.0, -40.0], [0.0, 40.0], [[0.0, 0.0], [5.0, 0.0]], [[0.0, 6.0], [5.0, 6.0]], [False, False])
-    gen = torch.Generator().manual_seed(2)
-    sim.step(t([[0.0, 0.0]]), gen)
+    key = first_keys(2, 1)
+    sim.step(t([[0.0, 0.0]]), key)
     torch.testing.assert_close(sim.state.goal[0], t([[0.0, 6.0], [5.0, 6.0]]))
     assert sim.state.goal_timer.item() == pytest.approx(0.25)
-    sim.step(t([[0.0, 0.0]]), gen)
+    sim.step(t([[0.0, 0.0]]), key)
     assert not torch.isclose(sim.state.goal[0], t([[0.0, 6.0], [5.0, 6.0]])).all(-1).any()
     assert sim.state.goal_timer.item() == 0.0
 
@@ -251,29 +251,31 @@ def test_goal_redraw_on_arrival_and_periodic() -> None:
 # --- reset, dtype --------------------------------------------------------------------------------
 def test_partial_reset_writes_only_masked_envs() -> None:
     sim = make_sim(dtype=torch.float32, batch=6)
-    gen = torch.Generator().manual_seed(3)
-    sim.reset(gen)
+    key = first_keys(3, 6)
+    sim.reset(key)
     for _ in range(3):
-        sim.step(torch.zeros(6, 2), gen)
+        sim.step(torch.zeros(6, 2), key)
     before = sim.state.clone()
     mask = torch.tensor([False, True, False, False, True, False])
-    sim.reset(gen, mask)
+    sim.reset(first_keys(3, 6, episode=1)[mask], mask)
     for name, old in before.tensors().items():
         new = getattr(sim.state, name)
         assert torch.equal(new[~mask], old[~mask]), name
     assert (sim.state.step_count[mask] == 0).all() and (sim.state.step_count[~mask] == 3).all()
     assert not torch.equal(sim.state.pos[mask], before.pos[mask])
-    rng, state = gen.get_state(), sim.state
-    sim.reset(gen, torch.zeros(6, 1, dtype=torch.bool))  # nothing flagged: nothing drawn or changed
-    assert sim.state is state and torch.equal(gen.get_state(), rng)
+    state = sim.state
+    sim.reset(key[:0], torch.zeros(6, 1, dtype=torch.bool))  # nothing flagged: nothing drawn or changed
+    assert sim.state is state
+    with pytest.raises(ValueError, match=r"key has shape \(6,\), expected \(2,\): one episode key per env to reset"):
+        sim.reset(key, mask)
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_dtype_propagates_through_reset_and_step(dtype: torch.dtype) -> None:
     sim = make_sim(dtype=dtype, batch=3)
-    gen = torch.Generator().manual_seed(0)
-    sim.reset(gen)
-    res = sim.step(torch.ones(3, 2, dtype=torch.float32), gen)
+    key = first_keys(0, 3)
+    sim.reset(key)
+    res = sim.step(torch.ones(3, 2, dtype=torch.float32), key)
     for name, x in sim.state.tensors().items():
         if x.is_floating_point():
             assert x.dtype == dtype, name

@@ -6,6 +6,9 @@ defaults:  # SAC's fields first
   - _self_  # the fields below override / extend it
 name: rlhf  # algorithm name: recipes/train.py dispatches on it
 q_warmup_updates: 400  # Q-only updates first (SAC default 200): with 200 and actor_lr 1e-4 the PPO policy collapsed (docs/training.md)
+val_episodes: 500  # validation episodes (95 % interval of a success rate near 0.9: +-2.6 points, so candidates 5 points apart are told apart)
+best_by: return  # the pre-trained policy is the first candidate; a fine-tuned one replaces it only with success >= its success - 1 point and a higher discounted env return (reward=preference in experiment=navidiff: the scripted teachers' true reward)
+test_policy: best  # test policy_best.pt: the fine-tuning stage cannot end below what validation says pre-training reached
 actor_lr: 1.0e-5  # conservative actor step on a fresh Q and a learned reward (SAC default 1e-4)
 segment_length: 20  # H, steps per segment (5 s); terminated episodes are padded with flagged absorbing steps
 segment_tail_pad: 0  # up to this many absorbing steps after an ended episode (0 .. H-1; H-1: any start, so segments show the episode end more often; issue 15); 0 = B-Pref's uniform starts within the episode

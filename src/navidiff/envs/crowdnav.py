@@ -17,6 +17,8 @@ with ``terminated`` on success or collision and ``truncated`` at the time limit.
 """
 from __future__ import annotations
 
+import os
+import warnings
 from typing import Sequence
 
 import torch
@@ -29,11 +31,11 @@ from navidiff import keys
 from navidiff.sim.config import EnvConfig
 from navidiff.sim.core import CrowdSim
 from navidiff.sim.kinematics import action_bounds
+from navidiff.sim.rng import TAG, episode_keys, seed_key, uniform
 
 ROBOT_STATE_DIM = 9
 AGENT_DIM = 5
 PREFERENCE_DIM = 3  # social_distance (m), passing_side (-1 / 0 / +1), speed_fraction
-PREFERENCE_SEED_SALT = 0x5EED_F00D  # the preference generator is seeded with (env seed XOR this)
 
 
 class CrowdNavEnv(EnvBase):
@@ -44,11 +46,17 @@ class CrowdNavEnv(EnvBase):
         batch_size: number of envs ``B`` (an int, or a one-element sequence).
         device: device of the simulator and of every output tensor.
         dtype: floating dtype of observations, actions and rewards.
-        seed: seed of the env's private ``torch.Generator``; ``None`` seeds it from OS entropy.
+        seed: seed of the episode streams; ``None`` draws one from OS entropy.
+        first_slot: env b runs the episodes of stream (slot) ``first_slot + b``.
+
+    Episodes are reproducible from (seed, slot, episode index) alone (`navidiff.sim.rng`): env b's j-th
+    episode (scene, preference draw, every human goal change) is the same whatever the batch size, the
+    other envs or the order of their resets. Evaluation runs episode i as slot i's first episode, so any
+    batch split of the episodes gives the same ones.
 
     in_keys: ``action`` (B, 2) -> out_keys: the observation keys above, ``reward`` (B, 1),
     ``done`` / ``terminated`` / ``truncated`` (B, 1). ``_reset`` honours the ``"_reset"`` (B, 1)
-    mask: only flagged envs get new scenes.
+    mask: only flagged envs get new scenes (their slots' next episodes).
     """
 
     def __init__(
@@ -58,6 +66,7 @@ class CrowdNavEnv(EnvBase):
         device: torch.device | str = "cpu",
         dtype: torch.dtype = torch.float32,
         seed: int | None = None,
+        first_slot: int = 0,
     ) -> None:
         if not isinstance(batch_size, int):
             if len(batch_size) != 1:
@@ -65,14 +74,18 @@ class CrowdNavEnv(EnvBase):
             batch_size = int(batch_size[0])
         if batch_size < 1:
             raise ValueError(f"batch_size={batch_size}: expected a positive int")
+        if isinstance(first_slot, bool) or not isinstance(first_slot, int) or first_slot < 0:
+            raise ValueError(f"first_slot={first_slot!r}: expected an integer >= 0")
         cfg.validate()
         device = torch.device(device)
         super().__init__(device=device, batch_size=torch.Size([batch_size]))
         self.cfg = cfg
         self.float_dtype = dtype
         self.sim = CrowdSim(cfg, batch_size, device=device, dtype=dtype)
-        self._gen = torch.Generator(device=device)
-        self._pref_gen = torch.Generator(device=device)  # preferences: own stream, scenes stay those of the seed
+        self._slot = first_slot + torch.arange(batch_size, dtype=torch.int64, device=device)  # each env's stream
+        self._episode = torch.zeros(batch_size, dtype=torch.int64, device=device)  # episodes each slot has begun
+        self._key = torch.zeros(batch_size, dtype=torch.int64, device=device)  # the running episode's key
+        self._started = False
         self._preference = self._fixed_preference(batch_size)
         self._make_specs()
         self._set_seed(seed)
@@ -119,29 +132,50 @@ class CrowdNavEnv(EnvBase):
 
     # --- EnvBase hooks ---------------------------------------------------------------------------
     def _set_seed(self, seed: int | None) -> None:
+        """A new seed: every slot's stream starts again at episode 0."""
         if seed is None:
-            self._gen.seed()
-        else:
-            self._gen.manual_seed(int(seed))
-        self._pref_gen.manual_seed(int(self._gen.initial_seed()) ^ PREFERENCE_SEED_SALT)
+            seed = int.from_bytes(os.urandom(8), "little") >> 1
+        self.episode_seed = int(seed)
+        self._seed_key = seed_key(self.episode_seed, self.device)
+        self._episode.zero_()
+
+    @property
+    def episode_index(self) -> Tensor:
+        """(B,) int64: the index of the episode each env runs within its slot's stream (-1 before a reset)."""
+        return self._episode - 1
 
     def get_rng_state(self) -> dict[str, Tensor]:
-        """States of the scene and preference generators (checkpoints)."""
-        return {"scene": self._gen.get_state(), "preference": self._pref_gen.get_state()}
+        """What continues the episode streams (checkpoints): the seed key, each slot's episode counter and key."""
+        return {"seed_key": self._seed_key.clone(), "episode": self._episode.clone(), "key": self._key.clone()}
 
     def set_rng_state(self, state: dict[str, Tensor] | Tensor) -> None:
-        """Restores `get_rng_state` (a bare tensor is the scene generator's state of older checkpoints)."""
-        if isinstance(state, Tensor):
-            self._gen.set_state(state)
+        """Restores `get_rng_state`. A checkpoint of the generator-based streams (before 2026-12-20) cannot
+        continue them: a warning says so and the slots go on from their current episode counters."""
+        if not isinstance(state, dict) or "episode" not in state:
+            warnings.warn("env RNG state from before per-episode scene keys (navidiff < 2026-12-20): the run "
+                          "resumes with fresh episode streams, the scenes differ from the killed run's",
+                          RuntimeWarning, stacklevel=2)
             return
-        self._gen.set_state(state["scene"])
-        self._pref_gen.set_state(state["preference"])
+        if state["episode"].shape != self._episode.shape:
+            raise ValueError(f"env RNG state holds {state['episode'].shape[0]} slots, this env has "
+                             f"{self._episode.shape[0]} (algo.num_envs must match to resume)")
+        self._seed_key = state["seed_key"].to(self.device)
+        self._episode = state["episode"].to(self.device).clone()
+        self._key = state["key"].to(self.device).clone()
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: object) -> TensorDictBase:
         mask = tensordict.get(keys.RESET, None) if tensordict is not None else None
-        self.sim.reset(self._gen, mask)
-        self._draw_preference(mask)
         b = self.batch_size[0]
+        if mask is None or not self._started:
+            sel, mask = torch.ones(b, dtype=torch.bool, device=self.device), None
+        else:
+            sel = mask.reshape(b).to(device=self.device, dtype=torch.bool)
+        key = episode_keys(self._seed_key, self._slot[sel], self._episode[sel])
+        self._key[sel] = key
+        self._episode[sel] += 1
+        self.sim.reset(key, mask)
+        self._draw_preference(sel, key)
+        self._started = True
         no = torch.zeros(b, 1, dtype=torch.bool, device=self.device)
         event = torch.full((b,), keys.EVENT_RUNNING, dtype=torch.long, device=self.device)
         out = self._observation(event, self.sim.distance_now())
@@ -151,7 +185,7 @@ class CrowdNavEnv(EnvBase):
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        res = self.sim.step(tensordict.get(keys.ACTION), self._gen)
+        res = self.sim.step(tensordict.get(keys.ACTION), self._key)
         out = self._observation(res.event, res.d_min)
         terminated = res.terminated.unsqueeze(-1)
         truncated = res.truncated.unsqueeze(-1)
@@ -166,20 +200,19 @@ class CrowdNavEnv(EnvBase):
         lo = [pr.social_distance_range[0], float(pr.sides[0]), pr.speed_fraction_range[0]]
         return torch.tensor(lo, dtype=self.float_dtype, device=self.device).expand(b, PREFERENCE_DIM).clone()
 
-    def _draw_preference(self, mask: Tensor | None) -> None:
-        """New preferences for the reset envs, from their own generator (the scenes do not depend on them)."""
+    def _draw_preference(self, sel: Tensor, key: Tensor) -> None:
+        """New preferences for the reset envs ``sel`` (B,) bool from their episode keys ``key`` (k,)."""
         pr = self.cfg.preference
         if not pr.random:
             return
-        b, dev, f, g = self.batch_size[0], self.device, self.float_dtype, self._pref_gen
-        u = torch.rand(b, 2, generator=g, device=dev, dtype=f)
+        dev, f = self.device, self.float_dtype
+        u = uniform(key, (3,), f, TAG["preference"])
         sd_lo, sd_hi = pr.social_distance_range
         sp_lo, sp_hi = pr.speed_fraction_range
         sides = torch.tensor([float(v) for v in pr.sides], dtype=f, device=dev)
-        side = sides[torch.randint(len(sides), (b,), generator=g, device=dev)]
-        new = torch.stack([sd_lo + (sd_hi - sd_lo) * u[:, 0], side, sp_lo + (sp_hi - sp_lo) * u[:, 1]], dim=-1)
-        sel = torch.ones(b, dtype=torch.bool, device=dev) if mask is None else mask.reshape(b).bool()
-        self._preference = torch.where(sel.unsqueeze(-1), new, self._preference)
+        side = sides[(u[:, 1] * len(sides)).long().clamp_max(len(sides) - 1)]
+        new = torch.stack([sd_lo + (sd_hi - sd_lo) * u[:, 0], side, sp_lo + (sp_hi - sp_lo) * u[:, 2]], dim=-1)
+        self._preference[sel] = new
 
     def _observation(self, event: Tensor, d_min: Tensor) -> dict[str, Tensor]:
         s = self.sim.state

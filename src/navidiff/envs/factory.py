@@ -91,6 +91,7 @@ def make_env(
     seed: int | None = None,
     transforms: bool = True,
     history: int | None = None,
+    first_slot: int = 0,
 ) -> EnvBase:
     """Builds the batched crowd env from a config.
 
@@ -102,6 +103,7 @@ def make_env(
         transforms: wrap in a `TransformedEnv` with the robot-centric frame (``ROBOT_RC`` (B, 9),
             ``AGENTS_RC`` (B, N, 7)) and, if ``history > 0``, the window ``("hist", key)`` of shape
             (B, T, ...) for ``ROBOT_RC``, ``AGENTS_RC``, ``AGENT_MASK``, ``AGENT_IS_STATIC``.
+        first_slot: env b runs the episode stream of slot ``first_slot + b`` (evaluation chunks).
 
     Returns:
         `CrowdNavEnv` with batch_size (B,), or its `TransformedEnv`.
@@ -121,6 +123,7 @@ def make_env(
         device=_runtime(cfg, "device", device),
         dtype=to_dtype(_runtime(cfg, "dtype", dtype)),
         seed=_runtime(cfg, "seed", seed),
+        first_slot=first_slot,
     )
     if not transforms:
         return env

@@ -37,6 +37,9 @@ def check_eval_config(cfg: DictConfig, settings: bool = True) -> None:
 
     if not (_is_int(ev.get("episodes")) and ev["episodes"] >= 1):
         fail("episodes", ev.get("episodes"), "must be an integer >= 1 (test episodes per setting)")
+    bs = ev.get("batch_size")
+    if bs is not None and not (_is_int(bs) and bs >= 1):
+        fail("batch_size", bs, "must be null (all episodes in one batch) or an integer >= 1")
     humans = ev.get("humans")
     if humans is not None:
         if not isinstance(humans, list) or not humans or not all(_is_int(h) and h >= 0 for h in humans):

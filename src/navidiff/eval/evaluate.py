@@ -39,7 +39,7 @@ from navidiff.envs.factory import make_env
 from navidiff.eval.metrics import SOCIAL_SCORE_VERSION, per_episode, summarize
 from navidiff.eval.render import animate_episode, bar_chart, plot_episode
 from navidiff.eval.report import table_markdown
-from navidiff.eval.rollout import rollout_events
+from navidiff.eval.rollout import concat_records, rollout_events
 from navidiff.sim.scenarios import PlacementError
 from navidiff.sim.validate import check_preference
 
@@ -153,17 +153,24 @@ def evaluate_setting(
     """Run ``episodes`` episodes with ``humans`` humans; returns summary, per-episode values, record.
 
     ``seed`` defaults to the test stream (``test_seed(humans)``); training validation passes its
-    own stream. ``bootstrap`` defaults to ``cfg.eval.bootstrap`` resamples.
+    own stream. ``bootstrap`` defaults to ``cfg.eval.bootstrap`` resamples. Episodes run in batches of
+    ``eval.batch_size`` (null: all at once); episode i is the same in any split (`navidiff.sim.rng`).
     """
     env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
     env_cfg["num_humans"] = int(humans)
     seed = test_seed(humans) if seed is None else int(seed)
-    env = make_env(env_cfg, batch_size=episodes, device=cfg.device, dtype=cfg.dtype, seed=seed, transforms=False)
     ev = cfg.eval
-    if hasattr(policy, "reset"):  # a stateful policy (DeployPolicy's observation window) starts afresh
-        policy.reset()
-    with torch.no_grad():
-        record = rollout_events(env, policy, on_step=on_step)
+    chunk = int(ev.get("batch_size") or episodes)
+    records = []
+    for first in range(0, episodes, chunk):  # episode i is slot i's first episode, whatever the chunk
+        env = make_env(env_cfg, batch_size=min(chunk, episodes - first), device=cfg.device, dtype=cfg.dtype,
+                       seed=seed, transforms=False, first_slot=first)
+        if hasattr(policy, "reset"):  # a stateful policy (DeployPolicy's observation window) starts afresh
+            policy.reset()
+        progress = None if on_step is None else (lambda done, first=first: on_step(first + done))
+        with torch.no_grad():
+            records.append(rollout_events(env, policy, on_step=progress))
+    record = concat_records(records)
     values = per_episode(record, discomfort_dist=float(ev.discomfort_dist), gamma=float(ev.gamma))
     n_boot = int(ev.bootstrap) if bootstrap is None else int(bootstrap)
     summary = summarize(values, bootstrap=n_boot, seed=int(ev.bootstrap_seed))

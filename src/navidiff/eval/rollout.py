@@ -101,3 +101,34 @@ def rollout_events(
         "preference": preference,
         "dt": float(env.cfg.time_step),
     }
+
+
+_STATE_KEYS = ("robot", "agents", "agent_mask_t")  # (B, T+1, ...): padded by repeating the last state
+_STEP_PAD = {"robot_vel": 0.0, "d_min_t": float("nan"), "reward": 0.0, "alive": False}  # (B, T, ...) padding
+
+
+def concat_records(records: list[dict[str, Tensor | float]]) -> dict[str, Tensor | float]:
+    """`rollout_events` records of consecutive episode chunks -> one record of all their episodes.
+
+    Chunks that ran fewer steps are padded to the longest as `rollout_events` pads an ended episode
+    (states repeat the last one, ``robot_vel`` / ``reward`` 0, ``d_min_t`` NaN, ``alive`` False), so the
+    result equals the record of one batch holding every episode.
+    """
+    if len(records) == 1:
+        return records[0]
+    steps = max(int(r["robot_vel"].shape[1]) for r in records)
+    out: dict[str, Tensor | float] = {"dt": records[0]["dt"]}
+    for name, first in records[0].items():
+        if name == "dt":
+            continue
+        parts = []
+        for r in records:
+            x = r[name]
+            if name in _STATE_KEYS:
+                x = torch.cat([x, x[:, -1:].expand(-1, steps + 1 - x.shape[1], *x.shape[2:])], dim=1)
+            elif name in _STEP_PAD:
+                pad = x.new_full((x.shape[0], steps - x.shape[1], *x.shape[2:]), _STEP_PAD[name])
+                x = torch.cat([x, pad], dim=1)
+            parts.append(x)
+        out[name] = torch.cat(parts, dim=0)
+    return out

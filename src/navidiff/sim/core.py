@@ -13,7 +13,8 @@ f. human goal re-draws (on arrival, and every ``goal_change_interval`` seconds; 
 g. reward (``sim/rewards.py``).
 
 Everything is plain torch on the device and dtype given at construction; randomness only comes
-from the generator passed to :meth:`reset` / :meth:`step`.
+from the episode keys passed to :meth:`reset` / :meth:`step` (`navidiff.sim.rng`): an episode's scene
+and its humans' goal changes depend on its key alone.
 """
 from __future__ import annotations
 
@@ -30,6 +31,7 @@ from navidiff.sim.kinematics import robot_velocity
 from navidiff.sim.orca import orca_step, resolve_backend
 from navidiff.sim.replay import ReplayTracks, load_replay, scatter_rows
 from navidiff.sim.rewards import compute_reward
+from navidiff.sim.rng import TAG, uniform
 from navidiff.sim.scenarios import Scene, redraw_goals, sample_scene
 from navidiff.sim.social_force import sf_step
 from navidiff.sim.state import CrowdState
@@ -104,11 +106,12 @@ class CrowdSim:
         self.replay_index = torch.zeros(self.batch_size, dtype=torch.long, device=self.device)
 
     # --- reset -----------------------------------------------------------------------------------
-    def reset(self, gen: torch.Generator, env_mask: Tensor | None = None) -> CrowdState:
+    def reset(self, key: Tensor, env_mask: Tensor | None = None) -> CrowdState:
         """Sample fresh scenes for the envs in ``env_mask`` (all envs when ``None``).
 
         Args:
-            gen: the env's generator (on the sim device).
+            key: (k,) int64 episode keys of the envs to re-sample, in batch order (k = B without a mask,
+                or before the first reset).
             env_mask: (B,) or (B, 1) bool; only these envs are re-sampled, the others keep their
                 state bit for bit. Costs one host sync (the number of envs to sample).
 
@@ -122,10 +125,14 @@ class CrowdSim:
             k = int(env_mask.sum())
             if k == 0:
                 return self.state
+        if key.shape != (k,):
+            raise ValueError(f"CrowdSim.reset: key has shape {tuple(key.shape)}, expected ({k},): one episode key "
+                             "per env to reset")
+        key = key.to(self.device)
         if self.replay is None:
-            sub = self._state_from_scene(sample_scene(gen, self.cfg, k, self.device, self.dtype), k)
+            sub = self._state_from_scene(sample_scene(key, self.cfg, self.dtype), k)
         else:
-            scene, index, vel = self.replay.sample(gen, self.cfg, k, self.dtype)
+            scene, index, vel = self.replay.sample(key, self.cfg, self.dtype)
             sub = dataclasses.replace(self._state_from_scene(scene, k), vel=vel)
             self.replay_index = index if env_mask is None else scatter_rows(env_mask, index, self.replay_index)
         self.state = sub if k == self.batch_size else self.state.scatter(env_mask, sub)
@@ -162,13 +169,13 @@ class CrowdSim:
         )
 
     # --- step ------------------------------------------------------------------------------------
-    def step(self, action: Tensor, gen: torch.Generator) -> StepResult:
+    def step(self, action: Tensor, key: Tensor) -> StepResult:
         """Advance every env by one control step.
 
         Args:
             action: (B, 2) robot command, ``(vx, vy)`` (holonomic) or ``(v, omega)`` (unicycle);
                 out-of-range commands are clipped by the kinematics.
-            gen: the env's generator (used only when some human goal may be re-drawn).
+            key: (B,) int64 episode keys (used only when some human goal may be re-drawn).
 
         Returns:
             a :class:`StepResult`; :attr:`state` holds the post-step state.
@@ -204,7 +211,7 @@ class CrowdSim:
             + truncated.long() * keys.EVENT_TIMEOUT
         )
         if crowd is None:
-            goal, goal_timer = self._update_goals(gen, s, pos, robot_pos, s.goal_timer + dt)
+            goal, goal_timer = self._update_goals(key, step_count, s, pos, robot_pos, s.goal_timer + dt)
         else:
             goal, goal_timer = crowd["goal"], s.goal_timer + dt
         reward = compute_reward(
@@ -281,9 +288,10 @@ class CrowdSim:
         return torch.where(moving.unsqueeze(-1), new[:, :n], 0.0)
 
     def _update_goals(
-        self, gen: torch.Generator, s: CrowdState, pos: Tensor, robot_pos: Tensor, timer: Tensor
+        self, key: Tensor, step: Tensor, s: CrowdState, pos: Tensor, robot_pos: Tensor, timer: Tensor
     ) -> tuple[Tensor, Tensor]:
-        """Human goal re-draws after the move; returns the goals and the periodic timer."""
+        """Human goal re-draws after the move of step ``step`` (B,); returns the goals and the periodic timer.
+        The draws of env b depend on (``key[b]``, ``step[b]``) alone."""
         cfg = self.cfg
         goal = s.goal
         moving = s.mask & ~s.is_static
@@ -300,7 +308,8 @@ class CrowdSim:
             candidates = periodic if candidates is None else candidates | periodic
         if candidates is None or not bool(candidates.any()):
             return goal, timer
-        u = torch.rand((2, *moving.shape), generator=gen, device=self.device, dtype=self.dtype)
+        key = key.to(self.device)
+        u = uniform(key, (2, moving.shape[1]), self.dtype, TAG["goal_coin"], step).transpose(0, 1)
         which = torch.zeros_like(moving)
         if arrived is not None:
             which = which | (arrived & (u[0] < cfg.end_goal_change_prob))
@@ -308,9 +317,8 @@ class CrowdSim:
             which = which | (periodic & (u[1] < cfg.goal_change_prob))
         if not bool(which.any()):
             return goal, timer
-        new = redraw_goals(
-            gen, cfg, pos, goal, s.radius, s.mask, s.is_static, which, robot_pos=robot_pos, robot_goal=s.robot_goal
-        )
+        new = redraw_goals(key, step, cfg, pos, goal, s.radius, s.mask, s.is_static, which,
+                           robot_pos=robot_pos, robot_goal=s.robot_goal)
         return torch.where(which.unsqueeze(-1), new.to(goal.dtype), goal), timer
 
     def distance_now(self) -> Tensor:

@@ -23,6 +23,7 @@ import yaml
 from torch import Tensor
 
 from navidiff.sim.config import REPLAY_SCENES, EnvConfig
+from navidiff.sim.rng import TAG, uniform
 from navidiff.sim.scenarios import CANDIDATES_PER_ROUND, Scene
 from navidiff.sim.state import CrowdState
 
@@ -231,10 +232,10 @@ class ReplayTracks:
         """Gathers (pos, vel, goal (B, N, 2), mask (B, N)) at grid indices ``index`` (B,)."""
         return self.pos[index], self.vel[index], self.goal[index], self.mask[index]
 
-    def sample(self, gen: torch.Generator, cfg: EnvConfig, k: int, dtype: torch.dtype) -> tuple[Scene, Tensor, Tensor]:
-        """Draws ``k`` episode starts: (Scene, start index (k,), human velocities (k, N, 2)).
+    def sample(self, key: Tensor, cfg: EnvConfig, dtype: torch.dtype) -> tuple[Scene, Tensor, Tensor]:
+        """Draws one episode start per episode key of ``key`` (k,): (Scene, start index (k,), velocities (k, N, 2)).
 
-        Per round and env, ``CANDIDATES_PER_ROUND`` candidates are drawn in this order: start index
+        Per round r and env, ``CANDIDATES_PER_ROUND`` candidates are drawn from (key, r): start index
         (uniform over :attr:`starts`), direction swap, start jitter, goal jitter. The first
         candidate whose robot start is at least ``robot.radius + human_radius +
         placement_clearance`` from every human present during the first ``START_CLEAR_S`` seconds
@@ -244,7 +245,7 @@ class ReplayTracks:
         Raises:
             ValueError: some env found no clear start (names the scene and the fields).
         """
-        dev, c = self.pos.device, CANDIDATES_PER_ROUND
+        dev, c, k = self.pos.device, CANDIDATES_PER_ROUND, key.shape[0]
         f = dict(device=dev, dtype=dtype)
         base = torch.tensor((self.scene.robot_start, self.scene.robot_goal), **f)
         jit = torch.tensor(self.scene.jitter, **f)
@@ -253,13 +254,15 @@ class ReplayTracks:
         robot = torch.zeros(k, 2, 2, **f)
         pending = torch.ones(k, dtype=torch.bool, device=dev)
         ahead = torch.arange(int(round(START_CLEAR_S / self.dt)) + 1, device=dev)
-        for _ in range(cfg.max_placement_rounds):
+        n_starts = self.starts.shape[0]
+        for r in range(cfg.max_placement_rounds):
             rows = pending.nonzero().squeeze(1)
             p = rows.shape[0]
             if p == 0:
                 break
-            pick = torch.randint(self.starts.shape[0], (p, c), generator=gen, device=gen.device).to(dev)
-            u = torch.rand((p, c, 5), generator=gen, device=gen.device, dtype=dtype).to(dev)
+            draw = uniform(key[rows].to(dev), (c, 6), dtype, TAG["replay"], r)
+            pick = (draw[..., 5] * n_starts).long().clamp_max(n_starts - 1)
+            u = draw[..., :5]
             swap = (u[..., 0] < self.scene.swap_prob)[..., None, None]
             ends = torch.where(swap, base.flip(0), base) + (2.0 * u[..., 1:].reshape(p, c, 2, 2) - 1.0) * jit
             cand = self.starts[pick]

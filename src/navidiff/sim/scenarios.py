@@ -1,10 +1,10 @@
 """Scene sampling with CrowdNav semantics: robot start/goal, human starts/goals, static obstacles.
 
-Every random number comes from the ``torch.Generator`` passed in; numbers are drawn on the
-generator's device in the requested dtype and then moved to the requested device, so a CPU
-generator gives the same scenes for CPU and CUDA tensors. Rejection sampling is vectorised over the
-batch: for each agent (a bounded loop over agents, at reset time only), each round draws
-``CANDIDATES_PER_ROUND`` candidates for every env still unplaced and keeps the first valid one.
+Every random number is a counter-based draw (`navidiff.sim.rng.uniform`) from the episode keys passed
+in, one per env: a scene is a function of its episode key alone, whatever the batch around it, and the
+keys give the same scenes on CPU and CUDA. Rejection sampling is vectorised over the batch: for each
+agent (a bounded loop over agents, at reset time only), each round r draws ``CANDIDATES_PER_ROUND``
+candidates (counters: agent, phase, r) for every env still unplaced and keeps the first valid one.
 See ``docs/simulator.md`` ("Scenes") for the decisions taken here.
 """
 from __future__ import annotations
@@ -17,6 +17,7 @@ import torch
 from torch import Tensor
 
 from navidiff.sim.config import EnvConfig
+from navidiff.sim.rng import TAG, uniform
 
 __all__ = ["CANDIDATES_PER_ROUND", "PlacementError", "Scene", "sample_scene", "redraw_goals", "sample_attributes"]
 
@@ -50,25 +51,15 @@ class Scene:
     mask: Tensor
 
 
-def _rand(gen: torch.Generator, shape: tuple[int, ...], dtype: torch.dtype, device: torch.device) -> Tensor:
-    """U(0, 1) drawn on the generator's device, returned on ``device``."""
-    return torch.rand(shape, generator=gen, device=gen.device, dtype=dtype).to(device)
-
-
-def _circle_points(
-    gen: torch.Generator, shape: tuple[int, ...], cfg: EnvConfig, dtype: torch.dtype, device: torch.device
-) -> Tensor:
-    """R (cos a, sin a) + U(-noise, noise)^2 with a ~ U(0, 2 pi); shape + (2,)."""
-    angle = 2.0 * math.pi * _rand(gen, shape, dtype, device)
-    noise = cfg.start_noise * (2.0 * _rand(gen, shape + (2,), dtype, device) - 1.0)
+def _circle_points(u: Tensor, cfg: EnvConfig) -> Tensor:
+    """R (cos a, sin a) + U(-noise, noise)^2 with a = 2 pi u0, noise from (u1, u2); u (..., 3) -> (..., 2)."""
+    angle = 2.0 * math.pi * u[..., 0]
+    noise = cfg.start_noise * (2.0 * u[..., 1:3] - 1.0)
     return cfg.circle_radius * torch.stack((torch.cos(angle), torch.sin(angle)), dim=-1) + noise
 
 
-def _square_points(
-    gen: torch.Generator, side: Tensor, num: int, cfg: EnvConfig, dtype: torch.dtype, device: torch.device
-) -> Tensor:
-    """CrowdNav square crossing: x = side * U(0,1) * w/2, y = (U(0,1) - 1/2) * w; (P, num, 2)."""
-    u = _rand(gen, (side.shape[0], num, 2), dtype, device)
+def _square_points(u: Tensor, side: Tensor, cfg: EnvConfig) -> Tensor:
+    """CrowdNav square crossing: x = side * u0 * w/2, y = (u1 - 1/2) * w; u (P, C, 2), side (P,) -> (P, C, 2)."""
     x = u[..., 0] * (0.5 * cfg.square_width) * side[:, None]
     y = (u[..., 1] - 0.5) * cfg.square_width
     return torch.stack((x, y), dim=-1)
@@ -108,7 +99,7 @@ def _placement_error(cfg: EnvConfig, what: str, failed: int, batch: int) -> Plac
 
 
 def _place(
-    draw: Callable[[Tensor], Tensor],
+    draw: Callable[[Tensor, int], Tensor],
     cand_r: Tensor,
     pts: Tensor,
     pts_r: Tensor,
@@ -118,16 +109,16 @@ def _place(
 ) -> Tensor:
     """Rejection-sample one point per env clear of the valid ``pts``; (B, 2). Raises if impossible.
 
-    ``draw(rows)`` returns (P, C, 2) candidates for the envs ``rows`` (P,) still unplaced.
+    ``draw(rows, r)`` returns round r's (P, C, 2) candidates for the envs ``rows`` (P,) still unplaced.
     """
     batch = cand_r.shape[0]
     out = pts.new_zeros(batch, 2)
     pending = torch.ones(batch, dtype=torch.bool, device=pts.device)
-    for _ in range(cfg.max_placement_rounds):
+    for r in range(cfg.max_placement_rounds):
         rows = pending.nonzero().squeeze(1)
         if rows.numel() == 0:
             break
-        cand = draw(rows)
+        cand = draw(rows, r)
         ok = _clear_of(cand, cand_r[rows], pts[rows], pts_r[rows], pts_ok[rows], cfg.placement_clearance)
         found, choice = _pick_first(cand, ok)
         done = rows[found]
@@ -139,54 +130,53 @@ def _place(
     return out
 
 
-def sample_attributes(
-    gen: torch.Generator, cfg: EnvConfig, batch: int, device: torch.device, dtype: torch.dtype
-) -> tuple[Tensor, Tensor, Tensor]:
-    """Per-agent ``radius``, ``v_pref`` and ``is_static``, each (B, N).
+def sample_attributes(key: Tensor, cfg: EnvConfig, dtype: torch.dtype) -> tuple[Tensor, Tensor, Tensor]:
+    """Per-agent ``radius``, ``v_pref`` and ``is_static``, each (B, N), for the episode keys ``key`` (B,).
 
     Humans: ``human_radius`` / ``human_v_pref``, or U(radius_range) / U(v_pref_range) when
     ``randomize_attributes``. Static obstacles: the same radius rule, v_pref 0.
     """
+    batch, device = key.shape[0], key.device
     n_h, n = cfg.num_humans, cfg.num_agents
     is_static = torch.zeros(batch, n, dtype=torch.bool, device=device)
     is_static[:, n_h:] = True
     if cfg.randomize_attributes:
         (r_lo, r_hi), (v_lo, v_hi) = cfg.radius_range, cfg.v_pref_range
-        radius = r_lo + (r_hi - r_lo) * _rand(gen, (batch, n), dtype, device)
-        v_pref = v_lo + (v_hi - v_lo) * _rand(gen, (batch, n), dtype, device)
+        u = uniform(key, (2, n), dtype, TAG["attributes"])
+        radius = r_lo + (r_hi - r_lo) * u[:, 0]
+        v_pref = v_lo + (v_hi - v_lo) * u[:, 1]
     else:
         radius = torch.full((batch, n), cfg.human_radius, dtype=dtype, device=device)
         v_pref = torch.full((batch, n), cfg.human_v_pref, dtype=dtype, device=device)
     return radius, torch.where(is_static, 0.0, v_pref), is_static
 
 
-def sample_scene(
-    gen: torch.Generator,
-    cfg: EnvConfig,
-    batch: int,
-    device: torch.device | str = "cpu",
-    dtype: torch.dtype = torch.float32,
-) -> Scene:
-    """Sample ``batch`` initial scenes (robot, humans, static obstacles) from ``cfg``.
+def sample_scene(key: Tensor, cfg: EnvConfig, dtype: torch.dtype = torch.float32, fused: bool | None = None) -> Scene:
+    """Sample one initial scene (robot, humans, static obstacles) per episode key of ``key`` (B,) int64.
 
     Robot: start R (cos a, sin a) at a uniform angle, goal at the antipode, for both scenarios.
     Circle crossing: start on the circle with per-axis noise, goal = -start, start rejected if
     closer than r_i + r_j + placement_clearance to any placed start or goal (robot's included).
     Square crossing: start on a random side, goal on the opposite side; starts are rejected
     against starts and goals against goals (as CrowdNav). Static obstacles: uniform in
-    [-(R-1), R-1]^2, goal = position, rejected against every placed start and goal.
+    [-(R-1), R-1]^2, goal = position, rejected against every placed start and goal. The scene of
+    row b depends on ``key[b]`` alone (`navidiff.sim.rng`); tensors live on ``key``'s device.
+    ``fused`` (None: on CPU when numba is installed) runs `navidiff.sim.scenarios_numba`'s kernel: the
+    same draws and rules in float64 arithmetic, the same scenes to rounding.
 
     Raises:
         PlacementError (a ValueError): an agent cannot be placed within ``max_placement_rounds`` in some env; the
             message names the fields and values involved.
     """
-    device = torch.device(device)
+    device, batch = key.device, key.shape[0]
     if cfg.scenario not in ("circle_crossing", "square_crossing"):
         raise ValueError(f"env.scenario={cfg.scenario!r}: allowed 'circle_crossing', 'square_crossing'")
     n_h, n = cfg.num_humans, cfg.num_agents
-    radius, v_pref, is_static = sample_attributes(gen, cfg, batch, device, dtype)
+    if _use_fused(fused, key):
+        return _sample_scene_fused(key, cfg, dtype)
+    radius, v_pref, is_static = sample_attributes(key, cfg, dtype)
 
-    angle = 2.0 * math.pi * _rand(gen, (batch,), dtype, device)
+    angle = 2.0 * math.pi * uniform(key, (1,), dtype, TAG["robot"])[:, 0]
     robot_pos = cfg.circle_radius * torch.stack((torch.cos(angle), torch.sin(angle)), dim=-1)
     robot_goal = -robot_pos
     heading = robot_goal - robot_pos
@@ -205,27 +195,27 @@ def sample_scene(
     def both() -> tuple[Tensor, Tensor, Tensor]:
         return torch.cat((starts, goals), 1), torch.cat((rad, rad), 1), torch.cat((placed, placed), 1)
 
-    def circle(rows: Tensor) -> Tensor:
-        return _circle_points(gen, (rows.shape[0], c), cfg, dtype, device)
-
-    def uniform_box(rows: Tensor) -> Tensor:
-        return half * (2.0 * _rand(gen, (rows.shape[0], c, 2), dtype, device) - 1.0)
+    def draws(rows: Tensor, i: int, phase: int, r: int, width: int) -> Tensor:
+        return uniform(key[rows], (c, width), dtype, TAG["place"], i, phase, r)
 
     for i in range(n):
         r_i = radius[:, i]
         if i >= n_h:
-            start = _place(uniform_box, r_i, *both(), cfg, f"static obstacle {i - n_h}")
+            start = _place(lambda rows, r: half * (2.0 * draws(rows, i, 0, r, 2) - 1.0), r_i, *both(), cfg,
+                           f"static obstacle {i - n_h}")
             goal = start
         elif cfg.scenario == "square_crossing":
-            side = torch.where(_rand(gen, (batch,), dtype, device) > 0.5, -1.0, 1.0).to(dtype)
-            start = _place(lambda rows: _square_points(gen, side[rows], c, cfg, dtype, device),
+            u_side = uniform(key, (1,), dtype, TAG["side"], i)[:, 0]
+            side = torch.where(u_side > 0.5, -1.0, 1.0).to(dtype)
+            start = _place(lambda rows, r: _square_points(draws(rows, i, 0, r, 2), side[rows], cfg),
                            r_i, starts, rad, placed, cfg, f"human {i} (start)")
-            goal = _place(lambda rows: _square_points(gen, -side[rows], c, cfg, dtype, device),
+            goal = _place(lambda rows, r: _square_points(draws(rows, i, 1, r, 2), -side[rows], cfg),
                           r_i, goals, rad, placed, cfg, f"human {i} (goal)")
         else:
             # the placed set is symmetric under p -> -p (every start has goal -start), so a start
             # clear of it has a goal clear of it too
-            start = _place(circle, r_i, *both(), cfg, f"human {i}")
+            start = _place(lambda rows, r: _circle_points(draws(rows, i, 0, r, 3), cfg), r_i, *both(), cfg,
+                           f"human {i}")
             goal = -start
         starts[:, i + 1], goals[:, i + 1] = start, goal
         placed[:, i + 1] = True
@@ -243,8 +233,42 @@ def sample_scene(
     )
 
 
+def _use_fused(fused: bool | None, key: Tensor) -> bool:
+    from navidiff.sim import scenarios_numba
+
+    if fused is None:
+        return key.device.type == "cpu" and scenarios_numba.available()
+    if fused and (key.device.type != "cpu" or not scenarios_numba.available()):
+        raise ValueError(f"fused scene kernels run on CPU with numba installed (device {key.device}, numba "
+                         f"{'installed' if scenarios_numba.available() else 'missing'})")
+    return bool(fused)
+
+
+def _sample_scene_fused(key: Tensor, cfg: EnvConfig, dtype: torch.dtype) -> Scene:
+    from navidiff.sim.scenarios_numba import sample_scene_fused
+
+    robot_pos, pos, goal, radius, v_pref, failed, phase = sample_scene_fused(key, cfg, dtype, CANDIDATES_PER_ROUND)
+    bad = failed > 0
+    if bool(bad.any()):  # name the agent the batched sampler stops at: the first one that fails anywhere
+        order = torch.where(bad, 2 * failed + phase, torch.iinfo(torch.int64).max)
+        first = int(order.min())
+        i, ph = first // 2 - 1, first % 2
+        n_h = cfg.num_humans
+        what = (f"static obstacle {i - n_h}" if i >= n_h else
+                f"human {i} ({'goal' if ph else 'start'})" if cfg.scenario == "square_crossing" else f"human {i}")
+        raise _placement_error(cfg, what, int((order == first).sum()), key.shape[0])
+    robot_goal = -robot_pos
+    heading = robot_goal - robot_pos
+    is_static = torch.zeros(key.shape[0], cfg.num_agents, dtype=torch.bool)
+    is_static[:, cfg.num_humans:] = True
+    return Scene(robot_pos=robot_pos, robot_goal=robot_goal, robot_theta=torch.atan2(heading[:, 1], heading[:, 0]),
+                 pos=pos, goal=goal, radius=radius, v_pref=v_pref, is_static=is_static,
+                 mask=torch.ones(key.shape[0], cfg.num_agents, dtype=torch.bool))
+
+
 def redraw_goals(
-    gen: torch.Generator,
+    key: Tensor,
+    step: Tensor,
     cfg: EnvConfig,
     pos: Tensor,
     goal: Tensor,
@@ -255,6 +279,7 @@ def redraw_goals(
     *,
     robot_pos: Tensor | None = None,
     robot_goal: Tensor | None = None,
+    fused: bool | None = None,
 ) -> Tensor:
     """New goals for the humans flagged in ``which``; returns (B, N, 2), the input is not modified.
 
@@ -266,11 +291,21 @@ def redraw_goals(
     same round by a lower-index human of the same env. A human without a valid goal after
     ``max_placement_rounds`` rounds keeps its goal. Padded agents and static obstacles never change.
 
+    Round r's candidates of human h in env b are drawn from (``key[b]``, ``step[b]``, h, r) alone.
+
     Args:
+        key: (B,) int64 episode keys; step: (B,) int64 the step whose end the new goals belong to.
         pos, goal: (B, N, 2) current positions and goals.
         radius: (B, N); mask, is_static, which: (B, N) bool.
         robot_pos, robot_goal: optional (B, 2), the robot's radius is ``cfg.robot.radius``.
+        fused: None (on CPU with numba) / True: `navidiff.sim.scenarios_numba.redraw_goals_fused`, the same
+            draws and rules in float64 arithmetic; False: this torch implementation (the reference).
     """
+    if _use_fused(fused, key):
+        from navidiff.sim.scenarios_numba import redraw_goals_fused
+
+        return redraw_goals_fused(key, step, cfg, pos, goal, radius, mask, is_static, which, robot_pos, robot_goal,
+                                  CANDIDATES_PER_ROUND)
     batch, n = mask.shape
     dtype, device = pos.dtype, pos.device
     clearance, c = cfg.placement_clearance, CANDIDATES_PER_ROUND
@@ -280,15 +315,15 @@ def redraw_goals(
     lower = agent[None, :] < agent[:, None]  # [i, j]: j has priority over i
     pair_need = radius[:, :, None] + radius[:, None, :] + clearance
     robot = [p for p in (robot_pos, robot_goal) if p is not None]
-    for _ in range(cfg.max_placement_rounds):
+    for r in range(cfg.max_placement_rounds):
         env, hum = pending.nonzero(as_tuple=True)
         if env.numel() == 0:
             break
         if cfg.scenario == "square_crossing":
             side = torch.where(pos[env, hum, 0] < 0, 1.0, -1.0).to(dtype)
-            cand = _square_points(gen, side, c, cfg, dtype, device)
+            cand = _square_points(uniform(key[env], (c, 2), dtype, TAG["goal"], step[env], hum, r), side, cfg)
         else:
-            cand = _circle_points(gen, (env.shape[0], c), cfg, dtype, device)
+            cand = _circle_points(uniform(key[env], (c, 3), dtype, TAG["goal"], step[env], hum, r), cfg)
         others = mask[env] & (agent[None, :] != hum[:, None])
         pts = [pos[env], new_goal[env]] + [p[env, None] for p in robot]
         pts_r = [radius[env]] * 2 + [radius.new_full((env.shape[0], 1), cfg.robot.radius)] * len(robot)

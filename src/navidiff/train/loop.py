@@ -4,7 +4,7 @@ Set-up: `make_train_env` (the batched training env with the robot-centric action
 `RewardSum`), `make_models` (actor and critic from ``cfg.model``), `check_seed`, `load_resumable`
 (a run folder's checkpoint, refused when it belongs to another config). Each iteration:
 `episode_stats` (the episodes that ended in a batch), `validate_and_keep_best` (validation on its
-own seed stream, ``policy_best.pt`` on a new best), `log_iteration` (CSV / wandb row, progress bar),
+own seed stream, ``policy_best.pt`` on a new best by `is_new_best`), `log_iteration` (CSV / wandb row, progress bar),
 `checkpoint_or_stop`. At the end: `run_summary` and `finish` (``policy.pt`` and the test evaluation).
 """
 from __future__ import annotations
@@ -29,7 +29,8 @@ from navidiff.eval.evaluate import TEST_SEED_BASE, evaluate, evaluate_setting, l
 from navidiff.train.checkpoint import atomic_save, load_checkpoint
 
 __all__ = [
-    "EPISODE_RETURN", "RESUME_KEYS", "VALIDATION_SEED_BASE", "check_seed", "checkpoint_or_stop", "episode_stats",
+    "BEST_BY", "BEST_STATE", "EPISODE_RETURN", "RESUME_KEYS", "check_best_policy", "is_new_best",
+    "validation_episodes", "VALIDATION_SEED_BASE", "check_seed", "checkpoint_or_stop", "episode_stats",
     "finish", "load_resumable", "log_iteration", "make_models", "make_policy_saver", "make_train_env", "run_summary",
     "TEST_POLICIES", "final_policy_file", "validate", "validate_and_keep_best", "validation_seed",
 ]
@@ -128,16 +129,65 @@ def load_resumable(ckpt_path: Path, config: dict[str, Any]) -> dict[str, Any]:
     return ckpt
 
 
+BEST_BY = ("success", "return")  # algo.best_by: how validation ranks the candidates for policy_best.pt
+BEST_STATE = {"best_success": -1.0, "best_return": -math.inf, "success_floor": -1.0, "best_iteration": -1}
+
+
+def validation_episodes(cfg: DictConfig) -> int:
+    """Validation episodes of this stage: ``algo.val_episodes`` when set, else ``train.eval_episodes``."""
+    n = cfg.algo.get("val_episodes")
+    return int(cfg.train.eval_episodes if n is None else n)
+
+
+def check_best_policy(algo: DictConfig) -> None:
+    """``algo.val_episodes`` / ``best_by`` / ``best_success_tolerance`` / ``test_policy``, checked at start-up."""
+    n = algo.get("val_episodes")
+    if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
+        raise ValueError(f"algo.val_episodes={n!r}: must be null (train.eval_episodes) or an integer >= 1")
+    if algo.get("best_by", "success") not in BEST_BY:
+        raise ValueError(f"algo.best_by={algo.best_by!r}: allowed: {', '.join(BEST_BY)}")
+    tol = algo.get("best_success_tolerance", 0.0)
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not 0.0 <= tol <= 1.0:
+        raise ValueError(f"algo.best_success_tolerance={tol!r}: must be a success-rate difference in [0, 1]")
+    if algo.get("test_policy") is not None and algo.test_policy not in TEST_POLICIES:
+        raise ValueError(f"algo.test_policy={algo.test_policy!r}: allowed: null (train.test_policy), "
+                         f"{', '.join(TEST_POLICIES)}")
+
+
+def is_new_best(val: dict[str, Any], state: dict[str, Any], best_by: str, tolerance: float) -> bool:
+    """Whether validation ``val`` beats the best candidate so far; updates ``state`` (`BEST_STATE`) when it does.
+
+    ``success``: a strictly higher success rate. ``return``: the first candidate (with ``algo.init_from``, the
+    pre-trained policy, validated before any update) is kept and sets the floor ``its success - tolerance``;
+    a later one wins with success >= floor and a strictly higher mean discounted return. Ties keep the earlier.
+    """
+    s = val.get("success_rate")
+    if s is None:
+        return False
+    r = float(val["discounted_return"])
+    first = state["best_iteration"] < 0
+    if best_by == "success":
+        better = s > state["best_success"]
+    else:
+        better = first or (s >= state["success_floor"] and r > state["best_return"])
+    if better:
+        if first:
+            state["success_floor"] = float(s) - float(tolerance)
+        state.update(best_success=float(s), best_return=r, best_iteration=int(state["iteration"]))
+    return better
+
+
 def validate_and_keep_best(actor: TensorDictModule, deploy: TensorDictModule, cfg: DictConfig, state: dict[str, Any],
                            row: dict[str, Any], save_policy: Any) -> dict[str, Any]:
-    """Validation of the deterministic policy into ``row`` (``val_*``); a new best is saved as policy_best.pt."""
+    """Validation of the deterministic policy into ``row`` (``val_*``); a new best (`is_new_best` under
+    ``algo.best_by``) is saved as policy_best.pt."""
     actor.eval()
-    val = validate(deploy, cfg, int(cfg.train.eval_episodes))
+    val = validate(deploy, cfg, validation_episodes(cfg))
     actor.train()
     row.update({f"val_{k}": val[k] for k in ("success_rate", "collision_rate", "timeout_rate", "discounted_return",
                                               "navigation_time", "social_score")})
-    if val["success_rate"] is not None and val["success_rate"] > state["best_success"]:
-        state["best_success"] = float(val["success_rate"])
+    if is_new_best(val, state, str(cfg.algo.get("best_by", "success")),
+                   float(cfg.algo.get("best_success_tolerance", 0.0))):
         save_policy("policy_best.pt")
     return val
 
@@ -183,6 +233,7 @@ def run_summary(run_dir: Path, state: dict[str, Any], n_iter: int, start_iter: i
                            "fps": state["frames"] / state["seconds"] if state["seconds"] else math.nan}
     if "updates" in state:
         out["updates"] = state["updates"]
+    out["best_iteration"] = state.get("best_iteration", -1)  # 0: the pre-trained policy (fine-tuning), -1: none
     return out
 
 
@@ -190,11 +241,13 @@ TEST_POLICIES = ("last", "best")  # train.test_policy: the policy the final eval
 
 
 def final_policy_file(cfg: DictConfig) -> str:
-    """``policy.pt`` (the last policy) or, with ``train.test_policy: best``, ``policy_best.pt`` when the run
-    validated at least once (the best validation success; validation seeds are disjoint from test seeds)."""
-    choice = cfg.train.get("test_policy", "last")
+    """``policy.pt`` (the last policy) or, with ``test_policy: best`` (``algo.test_policy``, else
+    ``train.test_policy``), ``policy_best.pt`` when the run validated at least once (`is_new_best`; validation
+    seeds are disjoint from test seeds)."""
+    choice = cfg.algo.get("test_policy") or cfg.train.get("test_policy", "last")
     if choice not in TEST_POLICIES:
-        raise ValueError(f"train.test_policy={choice!r}: allowed: {', '.join(TEST_POLICIES)}")
+        field = "algo.test_policy" if cfg.algo.get("test_policy") else "train.test_policy"
+        raise ValueError(f"{field}={choice!r}: allowed: {', '.join(TEST_POLICIES)}")
     best = Path(cfg.run_dir) / "policy_best.pt"
     return "policy_best.pt" if choice == "best" and best.exists() else "policy.pt"
 
@@ -202,7 +255,8 @@ def final_policy_file(cfg: DictConfig) -> str:
 def finish(result: dict[str, Any], actor: TensorDictModule, deploy: TensorDictModule, cfg: DictConfig,
            save_policy: Any, was_finished: bool) -> None:
     """A finished run: policy.pt, then the test evaluation of `final_policy_file` (skipped when a finished run
-    already has metrics.json); ``result["tested"]`` names the file."""
+    already has metrics.json); ``result["tested"]`` names the file, metrics.json's ``tested`` also the iteration
+    of ``policy_best.pt`` (0: the pre-trained policy of a fine-tuning stage)."""
     if not result["finished"]:
         return
     save_policy("policy.pt")
@@ -210,8 +264,9 @@ def finish(result: dict[str, Any], actor: TensorDictModule, deploy: TensorDictMo
         actor.eval()
         result["tested"] = name = final_policy_file(cfg)
         policy = deploy if name == "policy.pt" else load_policy(Path(cfg.run_dir) / name)
+        tested = name if name == "policy.pt" else f"{name} (iteration {result['best_iteration']})"
         result["eval"] = evaluate(policy, cfg, Path(cfg.run_dir), policy_name=str(cfg.experiment_name),
-                                  progress=bool(cfg.train.progress), tested=name)
+                                  progress=bool(cfg.train.progress), tested=tested)
 
 
 def check_seed(cfg: DictConfig) -> int:

@@ -43,8 +43,8 @@ from navidiff.models.heads import make_mlp, with_extra
 from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, report_resume, warm_start
 from navidiff.train.logging import make_logger
 from navidiff.train.loop import (
-    check_seed, checkpoint_or_stop, episode_stats, finish, load_resumable, log_iteration, make_models,
-    make_policy_saver, make_train_env, run_summary, validate_and_keep_best,
+    BEST_STATE, check_best_policy, check_seed, checkpoint_or_stop, episode_stats, finish, load_resumable,
+    log_iteration, make_models, make_policy_saver, make_train_env, run_summary, validate_and_keep_best,
 )
 
 __all__ = ["QValueNet", "check_sac", "make_qvalue", "make_sac_loss", "run_sac"]
@@ -116,6 +116,7 @@ def check_sac(algo: DictConfig) -> None:
     if algo.frames_per_batch % algo.num_envs:
         raise ValueError(f"algo.frames_per_batch={algo.frames_per_batch}: must be a multiple of "
                          f"algo.num_envs={algo.num_envs}")
+    check_best_policy(algo)
 
 
 def make_sac_loss(algo: DictConfig, actor: TensorDictModule, qvalue: TensorDictModule) -> tuple[SACLoss, SoftUpdate]:
@@ -182,7 +183,7 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
     buffer = _buffer(algo)
     n_iter = math.ceil(int(algo.total_frames) / int(algo.frames_per_batch))
     config = OmegaConf.to_container(cfg, resolve=True)
-    state = {"iteration": 0, "frames": 0, "updates": 0, "best_success": -1.0, "seconds": 0.0, "wall_seconds": 0.0,
+    state = {"iteration": 0, "frames": 0, "updates": 0, **BEST_STATE, "seconds": 0.0, "wall_seconds": 0.0,
              "logger": {}}
     ckpt_path = run_dir / "checkpoint.pt"
 
@@ -192,7 +193,9 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
         return {**state, "actor": actor.state_dict(), "critic": qvalue.state_dict(), "loss": loss.state_dict(),
                 "optimizer": {k: o.state_dict() for k, o in optims.items()}, "torch_rng": torch.get_rng_state(),
                 "env_rng": env.base_env.get_rng_state(), "sampler_rng": torch.get_rng_state(),
-                "buffer": buffer[:] if len(buffer) else None,
+                # a copy: buffer[:] views the whole preallocated storage, which torch.save would write at
+                # algo.buffer_size rows (1.1 GB for the default RLHF stage instead of what it holds)
+                "buffer": buffer[:].clone() if len(buffer) else None,
                 "feedback": feedback.state_dict() if feedback is not None else None}
 
     if tr.resume and ckpt_path.exists():
@@ -206,7 +209,7 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
             buffer.extend(ckpt["buffer"])
         if feedback is not None:
             feedback.load_state_dict(ckpt["feedback"])
-        state = {k: ckpt[k] for k in state}
+        state = {k: ckpt.get(k, v) for k, v in state.items()}  # keys added since: defaults
         report_resume(ckpt_path, snapshot())
     elif algo.get("init_from"):
         src = warm_start(str(algo.init_from), {"actor": actor})
@@ -222,6 +225,13 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
         atomic_save({**snapshot(), "config": config, "version": CHECKPOINT_VERSION}, ckpt_path)
 
     save_policy = make_policy_saver(deploy, config, state, run_dir)
+    if algo.get("init_from") and tr.eval_every and state["iteration"] == 0 and state["best_iteration"] < 0:
+        # the pre-trained policy, before any update, is the first best-policy candidate (iteration 0)
+        val0 = validate_and_keep_best(actor, deploy, cfg, state, {}, save_policy)
+        print(f"SAC: pre-trained policy validated on {val0['episodes']} episodes: success "
+              f"{val0['success_rate']:.3f}, discounted return {val0['discounted_return']:.3f} "
+              f"(policy_best.pt until a candidate beats it by algo.best_by={algo.get('best_by', 'success')})",
+              flush=True)
 
     start_iter, row, val = state["iteration"], {}, {}
     if state["iteration"] < n_iter:

@@ -39,7 +39,7 @@ from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, report_re
 from navidiff.train.logging import make_logger
 from navidiff.train.loop import (
     check_seed, checkpoint_or_stop, episode_stats, finish, load_resumable, log_iteration, make_models,
-    make_policy_saver, make_train_env, run_summary, validate_and_keep_best,
+    BEST_STATE, make_policy_saver, make_train_env, run_summary, validate_and_keep_best,
 )
 
 __all__ = ["make_collector", "make_loss", "make_optimizer", "run_ppo", "update"]
@@ -115,7 +115,7 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
     fpb = frames_per_batch(algo)
     n_iter = math.ceil(int(algo.total_frames) / fpb)
     config = OmegaConf.to_container(cfg, resolve=True)
-    state = {"iteration": 0, "frames": 0, "best_success": -1.0, "seconds": 0.0, "wall_seconds": 0.0, "logger": {}}
+    state = {"iteration": 0, "frames": 0, **BEST_STATE, "seconds": 0.0, "wall_seconds": 0.0, "logger": {}}
     ckpt_path = run_dir / "checkpoint.pt"
 
     def snapshot() -> dict[str, Any]:
@@ -132,7 +132,7 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
         torch.set_rng_state(ckpt["torch_rng"])
         env.base_env.set_rng_state(ckpt["env_rng"])
         sampler.set_state(ckpt["sampler_rng"])
-        state = {k: ckpt[k] for k in state}
+        state = {k: ckpt.get(k, v) for k, v in state.items()}  # keys added since: defaults
         report_resume(ckpt_path, snapshot())
     elif tr.get("init_from"):
         src = warm_start(str(tr.init_from), {"actor": actor, "critic": critic})
