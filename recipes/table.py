@@ -64,7 +64,13 @@ def table_p(a: argparse.Namespace) -> None:
     missing = [str(f) for f in files if not f.exists()]
     if missing and not a.partial:
         raise SystemExit(f"--table-p: no preferences.json at {', '.join(missing)} (evaluate with eval.preferences=grid)")
-    results = [json.loads(f.read_text()) for f in files if f.exists()]
+    results = []
+    for f in files:
+        if f.exists():
+            result = json.loads(f.read_text())
+            if f.parent.name == "pretrain":  # a pipeline's PPO stage is a row of its own, as in Table I
+                result["policy"] = f"{result['policy']} (pre-training)"
+            results.append(result)
     text = table_p_markdown(results, a.p_humans)
     print(text)
     if a.table_p is not None:

@@ -178,7 +178,7 @@ def test_sigkilled_rlhf_stage_resumes_weights_optimizers_buffer_and_feedback(tmp
     assert ck["feedback"]["trained"] and len(ck["buffer"]) == ck["frames"]
     # the file holds the frames collected, not the buffer's preallocated capacity (algo.buffer_size 200k rows)
     held = sum(v.numel() * v.element_size() for v in ck["buffer"].values(True, True))
-    assert (tmp_path / "killed.pt").stat().st_size < held + 5_000_000
+    assert (tmp_path / "killed.pt").stat().st_size < held + 20_000_000  # 7.9 MB here; the capacity: 525 MB
     expected = checkpoint_digest(ck)
     out = subprocess.run([*cmd, "train.max_iterations=1"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=300,
                          env={"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"})

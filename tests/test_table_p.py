@@ -98,7 +98,7 @@ def test_evaluate_recipe_grid_and_table_p(tmp_path) -> None:
     env = {"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"}
     runs = []
     for name in ("linear", "orca"):
-        run = tmp_path / name
+        run = tmp_path / name / ("pretrain" if name == "linear" else "")  # a pipeline's PPO stage: its own row
         out = subprocess.run([sys.executable, "recipes/evaluate.py", *OVERRIDES, "eval.humans=[3]", f"policy={name}",
                               "eval.preferences=grid", f"hydra.run.dir={run}"], cwd=REPO_ROOT, capture_output=True,
                              text=True, timeout=300, env=env)
@@ -110,7 +110,7 @@ def test_evaluate_recipe_grid_and_table_p(tmp_path) -> None:
                          timeout=120, env=env)
     assert out.returncode == 0, out.stderr[-3000:]
     text = (tmp_path / "p.md").read_text()
-    assert text.count("| linear |") == 12 and text.count("| orca |") == 12
+    assert text.count("| linear (pre-training) |") == 12 and text.count("| orca |") == 12
     assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
     bad = subprocess.run([sys.executable, "recipes/evaluate.py", *OVERRIDES, "policy=linear", "eval.preferences=grd",
                           f"hydra.run.dir={tmp_path / 'bad'}"], cwd=REPO_ROOT, capture_output=True, text=True,

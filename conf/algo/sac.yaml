@@ -21,7 +21,7 @@ min_alpha: 1.0e-3  # temperature clamp, low (mixtures can run alpha away; pH-MAR
 max_alpha: 1.0  # temperature clamp, high
 target_entropy: -2.0  # -|A| for the 2-D command
 q_hidden: [256, 256]  # MLP widths of each Q-network on [robot_feat, action] (own encoder per network)
-q_reads_preference: false  # true: each Q-network reads [robot_feat, action, preference] (the learned reward depends on I_C); issue 14, not yet measured
+q_reads_preference: false  # true: each Q-network reads [robot_feat, action, preference] (the learned reward depends on I_C); true in experiment=navidiff (measured on Table P: docs/models.md)
 val_episodes: null  # validation episodes of this stage every train.eval_every iterations (null: train.eval_episodes)
 best_by: success  # how validation picks policy_best.pt: success (highest success rate) | return (with init_from the pre-trained policy is the first candidate and sets the floor "its success - best_success_tolerance"; a later policy wins with success >= floor and a higher mean discounted env return)
 best_success_tolerance: 0.01  # best_by=return: success-rate drop below the first candidate a later candidate may have

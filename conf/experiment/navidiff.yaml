@@ -18,7 +18,13 @@ pretrain:  # PPO pre-training budget (as experiment=navistar)
   total_frames: 200000  # frames of pre-training; over 1M frames this stage's curves flatten at ~700k (docs/training.md § Learning curves), the budget proposed for Table I
   lr: 1.0e-3  # as experiment=navistar
   anneal_lr: true  # as experiment=navistar: linear decay to 0 over the stage's frames
+model:  # I_C into every network that judges it (measured on Table P, seed 0: docs/models.md)
+  actor:  # conf/model/actor/diffusion.yaml
+    init_reads_cond: true  # the LED initializer reads I_C too
+  critic:  # conf/model/critic/value.yaml
+    reads_preference: true  # V(s) reads the preference (the reward's preference terms depend on it)
 algo:  # the RLHF + SAC stage (conf/algo/rlhf.yaml; the PPO values above apply to `pretrain` only)
+  q_reads_preference: true  # each Q-network reads the preference
   num_envs: 32  # envs stepped together by the SAC collector
   total_frames: 32000  # frames of RLHF + SAC fine-tuning (3 feedback rounds x 100 labels at the rlhf.yaml schedule)
 env:  # per-episode preferences so that I_C varies and the teachers' preference terms matter

@@ -18,4 +18,4 @@ min_scale: 0.01  # floor of the pre-tanh std
 max_scale: null  # ceiling of the pre-tanh std (ScaleMap, as the gaussian actor); null: unbounded softplus
 eps_loss_coeff: 1.0  # weight of the auxiliary epsilon-MSE loss on the collected policy actions (the box sample the env received; Diffusion-QL / DIPO style); 0 = off
 default_interaction_type: deterministic  # outside set_exploration_type: deterministic (medoid) or random
-init_reads_cond: false  # true: the LED initializer (mu, log-variance, C) reads I_C as well as robot_feat (the denoiser always does); issue 14, not yet measured
+init_reads_cond: false  # true: the LED initializer (mu, log-variance, C) reads I_C as well as robot_feat (the denoiser always does); true in experiment=navidiff (measured on Table P: docs/models.md)

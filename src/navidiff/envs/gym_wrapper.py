@@ -126,7 +126,7 @@ class CrowdNavGymEnv(gymnasium.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Starts an episode; ``seed`` re-seeds the simulator generator. ``options`` is unused."""
+        """Starts an episode; ``seed`` restarts the episode stream at that seed (navidiff.sim.rng). ``options`` is unused."""
         super().reset(seed=seed)
         if seed is not None:
             self._env.set_seed(int(seed))
