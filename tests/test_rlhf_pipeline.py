@@ -93,6 +93,26 @@ def test_feedback_round_relabels_the_whole_buffer_and_nothing_else(tmp_path) -> 
     feedback.store.close()
 
 
+def test_social_learned_reward_keeps_the_env_outcome_on_terminal_steps(tmp_path) -> None:
+    """algo.learned_reward=social: after a fitted round every success / collision step of the buffer holds
+    the env's +10 / -20 (env.reward), every other step the model's reward; new batches likewise."""
+    feedback, buffer = _feedback_and_buffer(tmp_path, 160, "algo.seed_frames=120", "algo.learned_reward=social")
+    assert feedback.maybe_update(160, buffer)["rlhf_fitted"] == 1.0
+    after = buffer[:]
+    event = after["next", keys.EVENT]
+    reward = after["next", keys.REWARD].squeeze(-1)
+    predicted = feedback.model.predict(features_from_td(after, 5, False, action_frame="executed"))
+    success, collision = event == keys.EVENT_SUCCESS, event == keys.EVENT_COLLISION
+    assert collision.any()  # the tiny env's random-ish policy collides
+    assert (reward[success] == 10.0).all() and (reward[collision] == -20.0).all()
+    other = ~(success | collision)
+    torch.testing.assert_close(reward[other], predicted[other])
+    assert predicted.abs().max() < 1.0  # the model's own range could not carry the outcomes
+    with pytest.raises(ValueError, match=r"algo.learned_reward='terminal': allowed: all, social"):
+        PreferenceFeedback(_cfg(f"run_dir={tmp_path}", "algo.learned_reward=terminal"))
+    feedback.store.close()
+
+
 def test_pipeline_with_every_network_reading_the_preference(tmp_path, monkeypatch) -> None:
     """model.actor.init_reads_cond, model.critic.reads_preference and algo.q_reads_preference through
     both stages: the checkpoints hold networks whose first layers take the preference's 3 inputs."""

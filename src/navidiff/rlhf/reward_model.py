@@ -27,7 +27,9 @@ from torch import Tensor, nn
 from torchrl.envs.transforms import Transform
 
 from navidiff.envs.transforms import ROBOT_RC_DIM, robot_centric
-from navidiff.keys import ACTION, AGENT_IS_STATIC, AGENT_MASK, AGENTS, NEXT, PREFERENCE, REWARD, ROBOT_STATE
+from navidiff.keys import (
+    ACTION, AGENT_IS_STATIC, AGENT_MASK, AGENTS, EVENT, EVENT_COLLISION, EVENT_SUCCESS, NEXT, PREFERENCE, REWARD, ROBOT_STATE,
+)
 
 __all__ = [
     "ABSORBING", "ACTION_FRAMES", "ACTION_SOURCES", "RewardEnsemble", "RewardModel", "RewardRelabel", "bt_loss",
@@ -367,15 +369,22 @@ class RewardRelabel(Transform):
     `forward` (offline, or as a replay-buffer transform) relabels a batch of transitions.
     """
 
-    def __init__(self, model: RewardModel, action_key: Any = ACTION, action_frame: str = "world") -> None:
+    def __init__(self, model: RewardModel, action_key: Any = ACTION, action_frame: str = "world",
+                 terminal: tuple[float, float] | None = None) -> None:
         if action_frame not in ACTION_SOURCES:
             raise ValueError(f"action_frame={action_frame!r}: allowed: {', '.join(ACTION_SOURCES)}")
         super().__init__(in_keys=[], out_keys=[])
-        self.model, self.action_key, self.action_frame = model, action_key, action_frame
+        self.model, self.action_key, self.action_frame, self.terminal = model, action_key, action_frame, terminal
 
     def reward(self, td: TensorDictBase, next_td: TensorDictBase, like: Tensor | None) -> Tensor:
-        """Ensemble mean of the step, shaped and typed as ``like`` (None: (..., 1))."""
+        """Ensemble mean of the step, shaped and typed as ``like`` (None: (..., 1)); with ``terminal`` =
+        (success reward, collision penalty) the steps whose ``("next", EVENT)`` is a success / collision
+        get those instead (the env's outcome kept, the learned model for every other step)."""
         r = self.model.predict(self.model.features(td, self.action_key, self.action_frame, next_td))
+        if self.terminal is not None:
+            event = next_td.get(EVENT).reshape(r.shape)
+            r = torch.where(event == EVENT_SUCCESS, self.terminal[0], torch.where(event == EVENT_COLLISION,
+                                                                                  self.terminal[1], r))
         return r.unsqueeze(-1) if like is None else r.reshape(like.shape).to(like.device, like.dtype)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -388,18 +397,19 @@ class RewardRelabel(Transform):
 
 
 def relabel_buffer(
-    buffer_or_td: Any, model: RewardModel, chunk: int = 4096, action_key: Any = ACTION, action_frame: str = "world"
+    buffer_or_td: Any, model: RewardModel, chunk: int = 4096, action_key: Any = ACTION, action_frame: str = "world",
+    terminal: tuple[float, float] | None = None,
 ) -> Any:
     """Rewrites ``("next", REWARD)`` of every stored transition in place, ``chunk`` rows at a time.
 
     ``buffer_or_td``: a TensorDict with the transitions along dim 0, or a torchrl replay buffer on a
     tensor storage (its ``storage`` is read and written directly: no buffer transforms, no change
     to the cursor, the length or the sampler). Nothing but that reward changes. ``action_key`` and
-    ``action_frame`` as in `RewardRelabel`. Returns the input.
+    ``action_frame`` and ``terminal`` as in `RewardRelabel`. Returns the input.
     """
     if chunk < 1:
         raise ValueError(f"relabel_buffer chunk={chunk}: must be >= 1")
-    relabel, key = RewardRelabel(model, action_key, action_frame), (NEXT, REWARD)
+    relabel, key = RewardRelabel(model, action_key, action_frame, terminal), (NEXT, REWARD)
     if isinstance(buffer_or_td, TensorDictBase):
         td = buffer_or_td
         for start in range(0, td.shape[0], chunk):

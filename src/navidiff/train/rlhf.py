@@ -35,7 +35,7 @@ from torchrl.data import ReplayBuffer
 
 from navidiff import keys
 from navidiff.rlhf.label_store import LabelStore
-from navidiff.rlhf.reward_model import RewardModel, features_from_td, relabel_buffer
+from navidiff.rlhf.reward_model import RewardModel, RewardRelabel, features_from_td, relabel_buffer
 from navidiff.rlhf.segments import STATE_KEYS, episodes_from_rollout, sample_segments
 from navidiff.rlhf.teachers import SocialRewardConfig, make_teacher, social_reward
 
@@ -43,6 +43,9 @@ __all__ = ["PreferenceFeedback", "check_rlhf", "run_rlhf"]
 
 SELECTIONS = ("uniform", "disagreement")
 _WINDOW_KEYS = (*STATE_KEYS, keys.EVENT)  # root and ("next", ...) keys the segment cutter needs
+
+
+LEARNED_REWARDS = ("all", "social")  # algo.learned_reward: what the reward model replaces
 
 
 def check_rlhf(algo: DictConfig) -> None:
@@ -57,6 +60,8 @@ def check_rlhf(algo: DictConfig) -> None:
     if isinstance(pad, bool) or not isinstance(pad, int) or not 0 <= pad < algo.segment_length:
         raise ValueError(f"algo.segment_tail_pad={pad!r}: must be an integer in [0, segment_length - 1 = "
                          f"{algo.segment_length - 1}]")
+    if algo.get("learned_reward", "all") not in LEARNED_REWARDS:
+        raise ValueError(f"algo.learned_reward={algo.learned_reward!r}: allowed: {', '.join(LEARNED_REWARDS)}")
     if algo.query_selection not in SELECTIONS:
         raise ValueError(f"algo.query_selection={algo.query_selection!r}: allowed: {', '.join(SELECTIONS)}")
     if algo.teacher != "human":
@@ -88,6 +93,9 @@ class PreferenceFeedback:
         self.window_steps = max(self.window_steps, 4 * int(algo.segment_length))
         self.trained, self.rounds, self.next_round = False, 0, int(algo.seed_frames)
         self.cache: dict[str, TensorDictBase] = {}
+        rw = cfg.env.reward  # learned_reward=social: a success / collision step keeps the env's outcome reward
+        self.terminal = (float(rw.success_reward), float(rw.collision_penalty)) \
+            if algo.get("learned_reward", "all") == "social" else None
 
     # --- run_sac hooks -----------------------------------------------------------------------------
     def on_batch(self, batch: TensorDictBase) -> TensorDictBase:
@@ -124,7 +132,7 @@ class PreferenceFeedback:
                               f"--store {self.algo.label_store}", RuntimeWarning, stacklevel=2)
         stats = self._fit()
         if stats:  # a model was fitted on this round's labels: the buffer gets its rewards
-            relabel_buffer(buffer, self.model, action_frame="executed")
+            relabel_buffer(buffer, self.model, action_frame="executed", terminal=self.terminal)
         else:
             warnings.warn(f"feedback round {self.rounds}: {len(self.store.pairs()[2])} usable label(s) so far "
                           "(needs >= 2), no reward model fitted; the replay buffer and new batches keep "
@@ -149,9 +157,9 @@ class PreferenceFeedback:
         return len(self.store.labels(include_skipped=True))
 
     def _relabel(self, batch: TensorDictBase) -> None:
-        feats = features_from_td(batch, self.model.config["k"], self.use_heading, action_frame="executed")
-        reward = self.model.predict(feats)
-        batch.set((keys.NEXT, keys.REWARD), reward.reshape(batch.get((keys.NEXT, keys.REWARD)).shape))
+        relabel = RewardRelabel(self.model, action_frame="executed", terminal=self.terminal)
+        nxt = batch.get(keys.NEXT)
+        batch.set((keys.NEXT, keys.REWARD), relabel.reward(batch, nxt, nxt.get(keys.REWARD)))
 
     def _segments(self, count: int) -> TensorDictBase | None:
         if not self.window:
