@@ -42,9 +42,12 @@ def main(cfg: DictConfig) -> None:
         for line in check_policy_config(trained, cfg, str(cfg.checkpoint)):  # raises unless allowed
             warnings.warn(f"eval.allow_config_mismatch=true: {line}", stacklevel=1)
     else:
-        # the preference-reading variant of a robot is its own row in the reports
+        # the preference-reading variant of a robot is its own row in the reports, and so is the ORCA robot
+        # with CrowdNav's margin (0) where the env's default gives it the humans' (NaviSTAR's 0.25 m)
         policy = make_policy(cfg.policy, env_cfg)
         name = str(cfg.policy.name) + ("_pref" if cfg.policy.get("use_preference", False) else "")
+        if cfg.policy.name == "orca" and float(cfg.policy.safety_space) != float(env_cfg.orca.safety_space):
+            name += f"_margin{float(cfg.policy.safety_space):g}"
     OmegaConf.save(cfg, out / "config.yaml")
     result = evaluate(policy, cfg, out, policy_name=name)
     print((out / "table.md").read_text())

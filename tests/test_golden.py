@@ -29,8 +29,11 @@ RECORDED = {
 }
 
 
-def _outcomes(policy: str, dtype: str, backend: str = "auto") -> dict[int, tuple[int, int, int]]:
-    extra = [f"policy.backend={backend}"] if policy == "orca" else []
+def _outcomes(policy: str, dtype: str, backend: str = "auto", margin: float | None = 0.0) -> dict[int, tuple[int, int, int]]:
+    # ORCA with CrowdNav's robot margin (safety_space 0): the counts move with any change (with NaviSTAR's
+    # default margin it succeeds in ~every episode, a weak drift detector; see the test below)
+    extra = [f"policy.backend={backend}"] + ([f"policy.safety_space={margin}"] if margin is not None else []) \
+        if policy == "orca" else []
     cfg = make_env_config([f"policy={policy}", f"dtype={dtype}", "eval.bootstrap=10", f"env.orca.backend={backend}",
                            *extra])
     robot = make_policy(cfg.policy, to_env_config(cfg.env))
@@ -49,3 +52,9 @@ def test_recorded_outcomes_of_the_non_learned_robots(dtype, policy):
 @pytest.mark.parametrize("policy", ["orca", "social_force"])
 def test_float64_outcomes_do_not_depend_on_the_orca_backend(policy):
     assert _outcomes(policy, "float64", backend="torch") == RECORDED[("float64", policy)]
+
+
+def test_orca_robot_with_navistars_margin_by_default():
+    """policy=orca at env=navistar takes the humans' ORCA margin (0.25 m), as NaviSTAR's code runs its ORCA
+    robot (99.5 % there over 200 episodes at 10 humans): recorded 2026-12-20."""
+    assert _outcomes("orca", "float64", margin=None) == {5: (99, 1, 0), 10: (100, 0, 0)}
