@@ -29,7 +29,8 @@ RECORDED = {
 }
 
 
-def _outcomes(policy: str, dtype: str, backend: str = "auto", margin: float | None = 0.0) -> dict[int, tuple[int, int, int]]:
+def _outcomes(policy: str, dtype: str, backend: str = "auto",
+              margin: float | None = 0.0) -> dict[int, tuple[int, int, int]]:
     # ORCA with CrowdNav's robot margin (safety_space 0): the counts move with any change (with NaviSTAR's
     # default margin it succeeds in ~every episode, a weak drift detector; see the test below)
     extra = [f"policy.backend={backend}"] + ([f"policy.safety_space={margin}"] if margin is not None else []) \

@@ -9,7 +9,9 @@ from navidiff.sim.config import EnvConfig
 from navidiff.sim.scenarios import redraw_goals, sample_scene
 from navidiff.sim.scenarios_numba import available
 
-pytestmark = pytest.mark.skipif(not available(), reason="numba is a dependency; the torch path is the reference")
+
+def test_the_fused_kernels_are_available() -> None:
+    assert available()  # numba is a pinned dependency: without it every comparison below would be vacuous
 
 
 @pytest.mark.parametrize("scenario", ["circle_crossing", "square_crossing"])

@@ -28,7 +28,8 @@ from torchrl.envs.transforms import Transform
 
 from navidiff.envs.transforms import ROBOT_RC_DIM, robot_centric
 from navidiff.keys import (
-    ACTION, AGENT_IS_STATIC, AGENT_MASK, AGENTS, EVENT, EVENT_COLLISION, EVENT_SUCCESS, NEXT, PREFERENCE, REWARD, ROBOT_STATE,
+    ACTION, AGENT_IS_STATIC, AGENT_MASK, AGENTS, EVENT, EVENT_COLLISION, EVENT_SUCCESS, NEXT, PREFERENCE, REWARD,
+    ROBOT_STATE,
 )
 
 __all__ = [

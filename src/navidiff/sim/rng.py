@@ -10,8 +10,8 @@ on which batch row it lands, or on the order in which other episodes reset.
 
 The hash is a 32-bit integer finaliser (xor-shift-multiply, multipliers below 2^31 so that every
 product stays inside int64) on int64 tensors (one fused Numba pass on CPU, torch ops elsewhere): the
-same integers on every device, so CPU and CUDA envs give the same scenes. float32 uniforms take 24 hashed bits, float64 ones 53 bits from two hashes,
-both in [0, 1). Quality is checked in tests/test_rng.py (moments, bins, no correlation between streams).
+same integers on every device, so CPU and CUDA envs give the same scenes. float32 uniforms take 24
+hashed bits, float64 ones 53 bits from two hashes, both in [0, 1). Quality is checked in tests/test_rng.py (moments, bins, no correlation between streams).
 """
 from __future__ import annotations
 
@@ -46,23 +46,17 @@ TAG = {
 }
 
 
-def _mix_int(x: int) -> int:
-    """`mix32` of one Python int in [0, 2^32)."""
-    x ^= x >> 16
+def _mix(x):
+    """The finaliser's arithmetic, written once for Python ints, int64 tensors and (compiled below) Numba."""
+    x = x ^ (x >> 16)
     x = (x * _M1) & MASK32
-    x ^= x >> 15
+    x = x ^ (x >> 15)
     x = (x * _M2) & MASK32
     return x ^ (x >> 16)
 
 
 if numba is not None:
-    @numba.njit(cache=True, nogil=True, inline="always")
-    def _mix_nb(v):  # pragma: no cover - compiled
-        v ^= v >> 16
-        v = (v * _M1) & MASK32
-        v ^= v >> 15
-        v = (v * _M2) & MASK32
-        return v ^ (v >> 16)
+    _mix_nb = numba.njit(cache=True, nogil=True, inline="always")(_mix)
 
     @numba.njit(cache=True, nogil=True)
     def _mix_array(x: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
@@ -100,16 +94,13 @@ if numba is not None:
         return out
 
 
-def mix32(x: Tensor) -> Tensor:
-    """The 32-bit finaliser on int64 values in [0, 2^32): a bijection of [0, 2^32) with good avalanche.
-    On CPU one fused Numba pass (when numba is installed), elsewhere torch ops: the same integers."""
-    if numba is not None and x.device.type == "cpu" and x.numel() >= 64:
+def mix32(x: int | Tensor) -> int | Tensor:
+    """The 32-bit finaliser on values in [0, 2^32) (a Python int or an int64 tensor): a bijection of
+    [0, 2^32) with good avalanche. Large CPU tensors take one fused Numba pass (when numba is installed),
+    everything else the same arithmetic directly: the same integers."""
+    if isinstance(x, Tensor) and numba is not None and x.device.type == "cpu" and x.numel() >= 64:
         return torch.from_numpy(_mix_array(x.contiguous().numpy()))
-    x = x ^ (x >> 16)
-    x = (x * _M1) & MASK32
-    x = x ^ (x >> 15)
-    x = (x * _M2) & MASK32
-    return x ^ (x >> 16)
+    return _mix(x)
 
 
 def _combine(counters: tuple[int | Tensor, ...], device: torch.device) -> int | Tensor:
@@ -117,13 +108,8 @@ def _combine(counters: tuple[int | Tensor, ...], device: torch.device) -> int | 
     Python int while every counter is one, an int64 tensor (broadcast) once one is a tensor."""
     h: int | Tensor = 0
     for c in counters:
-        if isinstance(c, Tensor):
-            c = mix32((c.to(device=device, dtype=torch.int64) + _SALT) & MASK32)
-            h = mix32(c ^ h) if isinstance(h, int) else mix32(h ^ c)
-        elif isinstance(h, int):
-            h = _mix_int(h ^ _mix_int((int(c) + _SALT) & MASK32))
-        else:
-            h = mix32(h ^ _mix_int((int(c) + _SALT) & MASK32))
+        c = c.to(device=device, dtype=torch.int64) if isinstance(c, Tensor) else int(c)
+        h = mix32(h ^ mix32((c + _SALT) & MASK32))
     return h
 
 

@@ -137,9 +137,8 @@ def sample_attributes(key: Tensor, cfg: EnvConfig, dtype: torch.dtype) -> tuple[
     ``randomize_attributes``. Static obstacles: the same radius rule, v_pref 0.
     """
     batch, device = key.shape[0], key.device
-    n_h, n = cfg.num_humans, cfg.num_agents
-    is_static = torch.zeros(batch, n, dtype=torch.bool, device=device)
-    is_static[:, n_h:] = True
+    n = cfg.num_agents
+    is_static = _static_mask(cfg, batch, device)
     if cfg.randomize_attributes:
         (r_lo, r_hi), (v_lo, v_hi) = cfg.radius_range, cfg.v_pref_range
         u = uniform(key, (2, n), dtype, TAG["attributes"])
@@ -149,6 +148,29 @@ def sample_attributes(key: Tensor, cfg: EnvConfig, dtype: torch.dtype) -> tuple[
         radius = torch.full((batch, n), cfg.human_radius, dtype=dtype, device=device)
         v_pref = torch.full((batch, n), cfg.human_v_pref, dtype=dtype, device=device)
     return radius, torch.where(is_static, 0.0, v_pref), is_static
+
+
+def _static_mask(cfg: EnvConfig, batch: int, device: torch.device) -> Tensor:
+    """(B, N) bool: True for the static obstacles (after the humans)."""
+    is_static = torch.zeros(batch, cfg.num_agents, dtype=torch.bool, device=device)
+    is_static[:, cfg.num_humans:] = True
+    return is_static
+
+
+def _robot_pose(robot_pos: Tensor) -> tuple[Tensor, Tensor]:
+    """The robot's goal (the antipode of its start, (B, 2)) and heading towards it (B,)."""
+    robot_goal = -robot_pos
+    heading = robot_goal - robot_pos
+    return robot_goal, torch.atan2(heading[:, 1], heading[:, 0])
+
+
+def _agent_name(cfg: EnvConfig, i: int, phase: int) -> str:
+    """Agent i as a placement error names it (phase 0 start, 1 goal: square crossing places both)."""
+    if i >= cfg.num_humans:
+        return f"static obstacle {i - cfg.num_humans}"
+    if cfg.scenario == "square_crossing":
+        return f"human {i} ({'goal' if phase else 'start'})"
+    return f"human {i}"
 
 
 def sample_scene(key: Tensor, cfg: EnvConfig, dtype: torch.dtype = torch.float32, fused: bool | None = None) -> Scene:
@@ -178,9 +200,7 @@ def sample_scene(key: Tensor, cfg: EnvConfig, dtype: torch.dtype = torch.float32
 
     angle = 2.0 * math.pi * uniform(key, (1,), dtype, TAG["robot"])[:, 0]
     robot_pos = cfg.circle_radius * torch.stack((torch.cos(angle), torch.sin(angle)), dim=-1)
-    robot_goal = -robot_pos
-    heading = robot_goal - robot_pos
-    robot_theta = torch.atan2(heading[:, 1], heading[:, 0])
+    robot_goal, robot_theta = _robot_pose(robot_pos)
 
     # slot 0 is the robot, slot k = i + 1 agent i; unplaced slots are masked out of the checks
     starts = torch.zeros(batch, n + 1, 2, dtype=dtype, device=device)
@@ -202,20 +222,20 @@ def sample_scene(key: Tensor, cfg: EnvConfig, dtype: torch.dtype = torch.float32
         r_i = radius[:, i]
         if i >= n_h:
             start = _place(lambda rows, r: half * (2.0 * draws(rows, i, 0, r, 2) - 1.0), r_i, *both(), cfg,
-                           f"static obstacle {i - n_h}")
+                           _agent_name(cfg, i, 0))
             goal = start
         elif cfg.scenario == "square_crossing":
             u_side = uniform(key, (1,), dtype, TAG["side"], i)[:, 0]
             side = torch.where(u_side > 0.5, -1.0, 1.0).to(dtype)
             start = _place(lambda rows, r: _square_points(draws(rows, i, 0, r, 2), side[rows], cfg),
-                           r_i, starts, rad, placed, cfg, f"human {i} (start)")
+                           r_i, starts, rad, placed, cfg, _agent_name(cfg, i, 0))
             goal = _place(lambda rows, r: _square_points(draws(rows, i, 1, r, 2), -side[rows], cfg),
-                          r_i, goals, rad, placed, cfg, f"human {i} (goal)")
+                          r_i, goals, rad, placed, cfg, _agent_name(cfg, i, 1))
         else:
             # the placed set is symmetric under p -> -p (every start has goal -start), so a start
             # clear of it has a goal clear of it too
             start = _place(lambda rows, r: _circle_points(draws(rows, i, 0, r, 3), cfg), r_i, *both(), cfg,
-                           f"human {i}")
+                           _agent_name(cfg, i, 0))
             goal = -start
         starts[:, i + 1], goals[:, i + 1] = start, goal
         placed[:, i + 1] = True
@@ -252,17 +272,11 @@ def _sample_scene_fused(key: Tensor, cfg: EnvConfig, dtype: torch.dtype) -> Scen
     if bool(bad.any()):  # name the agent the batched sampler stops at: the first one that fails anywhere
         order = torch.where(bad, 2 * failed + phase, torch.iinfo(torch.int64).max)
         first = int(order.min())
-        i, ph = first // 2 - 1, first % 2
-        n_h = cfg.num_humans
-        what = (f"static obstacle {i - n_h}" if i >= n_h else
-                f"human {i} ({'goal' if ph else 'start'})" if cfg.scenario == "square_crossing" else f"human {i}")
-        raise _placement_error(cfg, what, int((order == first).sum()), key.shape[0])
-    robot_goal = -robot_pos
-    heading = robot_goal - robot_pos
-    is_static = torch.zeros(key.shape[0], cfg.num_agents, dtype=torch.bool)
-    is_static[:, cfg.num_humans:] = True
-    return Scene(robot_pos=robot_pos, robot_goal=robot_goal, robot_theta=torch.atan2(heading[:, 1], heading[:, 0]),
-                 pos=pos, goal=goal, radius=radius, v_pref=v_pref, is_static=is_static,
+        raise _placement_error(cfg, _agent_name(cfg, first // 2 - 1, first % 2), int((order == first).sum()),
+                               key.shape[0])
+    robot_goal, robot_theta = _robot_pose(robot_pos)
+    return Scene(robot_pos=robot_pos, robot_goal=robot_goal, robot_theta=robot_theta, pos=pos, goal=goal,
+                 radius=radius, v_pref=v_pref, is_static=_static_mask(cfg, key.shape[0], key.device),
                  mask=torch.ones(key.shape[0], cfg.num_agents, dtype=torch.bool))
 
 
