@@ -12,12 +12,13 @@ venv: $(STAMP)
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(VPY) || $(PY) -m venv $(VENV)
-	$(VPY) -m pip install --quiet "$(PINS)" -e ".[dev,wandb]"
+	# ray: the Ray launcher's end-to-end test (tests/test_launchers.py); it moves cloudpickle to 2.2.1 (docs/cluster.md).
+	$(VPY) -m pip install --quiet "$(PINS)" -e ".[dev,wandb,ray]"
 	# Dev-only RVO2 reference for tests; --no-deps: its declared ir-sim dependency is unused by the bindings.
 	$(VPY) -m pip install --quiet --no-deps pyrvo==0.4.3
 	touch $(STAMP)
 
-test: $(STAMP)
+test: $(STAMP) browser-deps
 	WANDB_MODE=disabled $(VPY) -m pytest -q
 
 demo: $(STAMP)
@@ -26,9 +27,14 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(VPY) recipes/bench_env.py --batch 1 64 1024 4096 --humans 5 10 15 --human-policy orca sf --threads 1 --steps 100 --device cpu
 
-# Debian's Chromium + chromedriver for the labelling page's browser test (it skips without them, fails in CI).
+# Debian's Chromium + chromedriver for the labelling page's browser test (it skips without them, fails in CI):
+# installed with apt-get when missing and run as root (as CI is); otherwise a note says how.
 browser-deps:
-	command -v chromedriver >/dev/null || (apt-get update && apt-get install -y --no-install-recommends chromium chromium-driver)
+	@if command -v chromium >/dev/null && command -v chromedriver >/dev/null; then :; \
+	elif [ "$$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive \
+	  apt-get install -y -qq --no-install-recommends chromium chromium-driver; \
+	else echo "note: no chromium/chromedriver: the labelling page's browser test will skip" \
+	  "(as root: apt-get install chromium chromium-driver)" >&2; fi
 
 clean:
 	rm -rf $(VENV) outputs

@@ -19,8 +19,8 @@ speed-up as a ratio measured in one run on one machine, not two absolute figures
 ``--current-override`` gives the current tree overrides REV does not know (a new option, measured
 against the code before it). ``--baseline-num-envs`` / ``--baseline-rollout-steps`` give REV another batch layout (e.g. each
 revision's own experiment default) where the code speed-up and a layout change are compared together. ``--stage
-pretrain`` benchmarks a pipeline's PPO stage (``algo=ppo pretrain=null`` on top of the experiment, the
-overrides passed to both revisions). It never asserts a speed (design.md section 7).
+pretrain`` benchmarks a pipeline's PPO stage (``algo=ppo pretrain=null`` on top of the experiment, plus the loss and
+optimiser fields of each revision's own ``pretrain`` node, e.g. ``algo.epochs=3``; the batch layout comes from the flags). It never asserts a speed (design.md section 7).
 """
 from __future__ import annotations
 
@@ -147,6 +147,25 @@ def profile_iteration(batches, loss, gae, optim, algo, gen, aux, actor, critic) 
 
 
 STAGE_OVERRIDES = {"pretrain": ["algo=ppo", "pretrain=null"]}  # a pipeline's PPO stage as a plain PPO run
+LAYOUT_FIELDS = ("num_envs", "rollout_steps")  # given by --num-envs / --rollout-steps, not by the stage
+
+
+def stage_overrides(root: Path, experiment: str, stage: str) -> list[str]:
+    """The overrides that run ``stage`` of ``experiment`` in tree ``root`` as a plain PPO run: ``algo=ppo
+    pretrain=null`` plus ``algo.<field>=<value>`` for each loss / optimiser field of the tree's own ``pretrain``
+    node (e.g. experiment=navidiff's ``pretrain.epochs``), so each revision runs its stage as configured."""
+    if stage not in STAGE_OVERRIDES:
+        return []
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    with initialize_config_dir(config_dir=str(root / "conf"), version_base=None):
+        cfg = compose("config", overrides=[f"experiment={experiment}"])
+    node = OmegaConf.to_container(cfg.get(stage) or {}, resolve=True)
+    ppo = OmegaConf.load(root / "conf" / "algo" / "ppo.yaml")
+    fields = [f"algo.{k}={json.dumps(v)}" for k, v in node.items()
+              if k not in LAYOUT_FIELDS and not isinstance(v, (dict, list)) and v != ppo.get(k)]
+    return [*STAGE_OVERRIDES[stage], *fields]
 RATIO_FIELDS = ("train_frames_per_s", "collect_frames_per_s", "update_frames_per_s")
 
 
@@ -223,10 +242,13 @@ def main() -> None:
         args.experiment, args.num_envs, args.threads = args.experiment[0], args.num_envs[0], args.threads[0]
         print(json.dumps(worker(args)), flush=True)
         return
-    overrides = [*STAGE_OVERRIDES.get(args.stage, []), *args.override]
     with tempfile.TemporaryDirectory(prefix="navidiff-bench-") as tmp:
         base_root = export_revision(args.baseline, Path(tmp)) if args.baseline else None
         for experiment in args.experiment:
+            stage = {REPO: stage_overrides(REPO, experiment, args.stage)}
+            if base_root is not None:
+                stage[base_root] = stage_overrides(base_root, experiment, args.stage)
+            overrides = [*stage[REPO], *args.override]
             for b in args.num_envs:
                 for t in args.threads:
                     if base_root is None:
@@ -239,7 +261,7 @@ def main() -> None:
                               "baseline": (args.baseline_num_envs or b, args.baseline_rollout_steps or args.rollout_steps)}
                     for _ in range(max(1, args.repeats)):
                         for name, root in (("current", REPO), ("baseline", base_root)):
-                            own = overrides + (args.current_override if name == "current" else [])
+                            own = [*stage[root], *args.override] + (args.current_override if name == "current" else [])
                             rec = {"revision": "current" if name == "current" else args.baseline,
                                    **run_worker(root, experiment, layout[name][0], t, args, own, layout[name][1])}
                             print(json.dumps(rec), flush=True)

@@ -2,16 +2,18 @@
 
 * every launcher config composes with ``hydra/launcher=<name>`` and carries the fields docs/cluster.md names;
 * the Slurm one renders the sbatch script it promises (partition, cores, memory, time, array throttle), without Slurm;
-* two tiny ``recipes/evaluate.py`` jobs run end to end through the local submitit launcher, in a subprocess.
+* two tiny ``recipes/evaluate.py`` jobs run end to end through the local submitit launcher and through the Ray
+  launcher on a local Ray instance, each in a subprocess.
 
-The Ray launcher is checked as a config only: ray is not installed here (``pip install -e '.[distributed]'`` pulls
-it), and the config composes without the plugin.  Needs hydra-submitit-launcher and submitit (the ``dev`` extra).
+Needs hydra-submitit-launcher and submitit (the ``dev`` extra) and hydra-ray-launcher with ray (the ``ray`` extra,
+which ``make test`` installs).
 """
 from __future__ import annotations
 
 import json
 import os
 import pickle
+import re
 import stat
 import subprocess
 import sys
@@ -109,7 +111,7 @@ def test_slurm_config_renders_sbatch(tmp_path: Path, monkeypatch: pytest.MonkeyP
 
 @pytest.mark.filterwarnings(SCHEMA_WARNING)
 def test_ray_launcher_config() -> None:
-    """Composes without the Ray plugin installed (with it, Hydra also validates it against RayLauncherConf)."""
+    """The file follows the plugin's RayLauncherConf (Hydra validates it against that schema when composing)."""
     own = OmegaConf.load(LAUNCHER_DIR / "ray.yaml")
     assert own._target_ == "hydra_plugins.hydra_ray_launcher.ray_launcher.RayLauncher"
     assert set(own) == {"_target_", "ray"}  # RayLauncher.__init__(ray) takes nothing else
@@ -122,17 +124,16 @@ def test_ray_launcher_config() -> None:
     assert OmegaConf.to_container(cfg.hydra.launcher.ray.remote) == {"num_cpus": 1, "num_gpus": 0}
 
 
-def test_two_jobs_through_local_submitit(tmp_path: Path) -> None:
-    """`recipes/evaluate.py -m hydra/launcher=submitit_local ... seed=0,1`: two jobs, each in its own process."""
+def _two_job_sweep(tmp_path: Path, launcher: str, *overrides: str) -> tuple[Path, str]:
+    """`recipes/evaluate.py -m hydra/launcher=<launcher> ... seed=0,1` on env=tiny in a subprocess: checks each
+    job's report (its own seed, 4 episodes) and returns the sweep folder and the command's output."""
     sweep = tmp_path / "sweep"
-    cmd = [sys.executable, str(REPO / "recipes" / "evaluate.py"), "-m", "hydra/launcher=submitit_local",
+    cmd = [sys.executable, str(REPO / "recipes" / "evaluate.py"), "-m", f"hydra/launcher={launcher}",
            "policy=linear", "env=tiny", "eval.episodes=4", "eval.humans=[2]", "eval.bootstrap=10",
-           "eval.render_episodes=[]", "threads=1", "seed=0,1", f"hydra.sweep.dir={sweep}",
-           "hydra.launcher.timeout_min=4"]
+           "eval.render_episodes=[]", "threads=1", "seed=0,1", f"hydra.sweep.dir={sweep}", *overrides]
     proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=240)
+    output = proc.stdout + proc.stderr
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    assert "Submitit 'local' sweep output dir" in proc.stdout + proc.stderr
-
     seeds = []
     for num in (0, 1):
         job = sweep / str(num)
@@ -142,6 +143,13 @@ def test_two_jobs_through_local_submitit(tmp_path: Path) -> None:
         seeds.append(metrics["config"]["seed"])
         assert OmegaConf.load(job / "config.yaml").seed == seeds[-1]
     assert seeds == [0, 1]
+    return sweep, output
+
+
+def test_two_jobs_through_local_submitit(tmp_path: Path) -> None:
+    """`recipes/evaluate.py -m hydra/launcher=submitit_local ... seed=0,1`: two jobs, each in its own process."""
+    sweep, output = _two_job_sweep(tmp_path, "submitit_local", "hydra.launcher.timeout_min=4")
+    assert "Submitit 'local' sweep output dir" in output
 
     results = sorted((sweep / ".submitit").glob("*/*_result.pkl"))
     assert len(results) == 2, sorted(p.name for p in (sweep / ".submitit").rglob("*"))
@@ -158,3 +166,15 @@ def test_two_jobs_through_local_submitit(tmp_path: Path) -> None:
     assert sorted(r.hydra_cfg.hydra.job.num for r in returns) == [0, 1]
     assert sorted(r.cfg.seed for r in returns) == [0, 1]
     assert len({p.parent.name for p in results}) == 2  # two separate submitit jobs (own processes, own job ids)
+
+
+def test_two_jobs_through_local_ray(tmp_path: Path) -> None:
+    """`recipes/evaluate.py -m hydra/launcher=ray ... seed=0,1` on a local Ray (started and stopped by the command):
+    both jobs ran as Ray tasks in worker processes, and each wrote its own report."""
+    sweep, output = _two_job_sweep(tmp_path, "ray", "+hydra.launcher.ray.init.num_cpus=2",
+                                   "+hydra.launcher.ray.init.include_dashboard=false")
+    assert "Ray Launcher is launching 2 jobs" in output and "Started a local Ray instance" in output
+    # Ray prefixes a task's output with "(_run_job pid=N)": each job's report line names the worker that ran it
+    reports = re.findall(r"\(_run_job pid=(\d+)\)\S*\s+report: (\S+)", output)
+    assert sorted(Path(path).parent.name for _, path in reports) == ["0", "1"], output[-3000:]
+    assert sorted(Path(path) for _, path in reports) == [sweep / "0" / "metrics.json", sweep / "1" / "metrics.json"]

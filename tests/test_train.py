@@ -305,6 +305,25 @@ def test_bench_train_prints_one_json_line_per_configuration() -> None:
         assert r["train_frames_per_s"] > 0 and r["collect_frames_per_s"] > 0 and r["peak_rss_mb"] > 0
 
 
+def test_bench_train_runs_a_pipeline_stage_as_configured() -> None:
+    """--stage pretrain benchmarks experiment=navidiff's PPO stage with its own loss values (pretrain.epochs),
+    not algo/ppo's defaults; the batch layout stays the flags'."""
+    import importlib.util
+
+    from omegaconf import OmegaConf
+
+    spec = importlib.util.spec_from_file_location("bench_train", REPO_ROOT / "recipes" / "bench_train.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    over = bench.stage_overrides(REPO_ROOT, "navidiff", "pretrain")
+    pretrain = OmegaConf.load(REPO_ROOT / "conf" / "experiment" / "navidiff.yaml").pretrain
+    assert over[:2] == ["algo=ppo", "pretrain=null"]
+    assert f"algo.epochs={pretrain.epochs}" in over and pretrain.epochs != OmegaConf.load(
+        REPO_ROOT / "conf" / "algo" / "ppo.yaml").epochs
+    assert not any(o.startswith(("algo.num_envs=", "algo.rollout_steps=")) for o in over)
+    assert bench.stage_overrides(REPO_ROOT, "navistar", "all") == []
+
+
 def test_truncated_or_corrupt_files_name_the_file_and_say_what_to_do(tmp_path):
     """Every loader of a navidiff file (training checkpoint, policy.pt, Planner, exported program) turns
     a torn copy into one ValueError naming the path, not a bare UnpicklingError / zip error."""

@@ -1,8 +1,8 @@
 # @package hydra.launcher
-# Ray launcher (hydra-ray-launcher, `pip install -e '.[distributed]'`, which pulls ray): every job of a `-m` sweep is
+# Ray launcher (hydra-ray-launcher, `pip install -e '.[ray]'`, which pulls ray): every job of a `-m` sweep is
 # a Ray task, on a local Ray instance or on a running cluster.  Select it with
 #   python recipes/train.py -m hydra/launcher=ray hydra.launcher.ray.init.address=auto sweep=ablation
-# Not exercised by this repository's tests (ray is not installed there); the fields follow the plugin's RayLauncherConf
+# Run end to end on a local Ray by tests/test_launchers.py (make test installs the ray extra); the fields follow the plugin's RayLauncherConf
 # (hydra_plugins/hydra_ray_launcher/_config.py): ray.init = keyword arguments of ray.init(), ray.remote = keyword
 # arguments of ray.remote() for each job.
 _target_: hydra_plugins.hydra_ray_launcher.ray_launcher.RayLauncher  # the plugin's Ray launcher class

@@ -35,6 +35,7 @@ from navidiff.sim.rng import TAG, uniform
 from navidiff.sim.scenarios import Scene, redraw_goals, sample_scene
 from navidiff.sim.social_force import sf_step
 from navidiff.sim.state import CrowdState
+from navidiff.sim import step_numba
 
 
 @dataclass
@@ -70,6 +71,9 @@ class CrowdSim:
         batch_size: number of envs ``B``.
         device: torch device of every tensor.
         dtype: floating dtype (float32 default, float64 on request).
+        fused: the fused Numba pieces of the step (swept distance, goal-change decisions:
+            `navidiff.sim.step_numba`); None = on CPU when numba is installed, False = the torch code
+            (the reference, and the CUDA path).
 
     The current state is :attr:`state` (a :class:`CrowdState`); tests and tools may overwrite its
     tensors directly. Call :meth:`reset` before the first :meth:`step`.
@@ -81,6 +85,7 @@ class CrowdSim:
         batch_size: int,
         device: torch.device | str = "cpu",
         dtype: torch.dtype = torch.float32,
+        fused: bool | None = None,
     ) -> None:
         if cfg.human_policy not in HUMAN_POLICIES:
             raise ValueError(f"env.human_policy={cfg.human_policy!r}: expected one of {HUMAN_POLICIES}")
@@ -98,6 +103,11 @@ class CrowdSim:
         self._orca_pad = cfg.orca.radius_inflation + cfg.orca.safety_space
         self.orca_backend = resolve_backend(cfg.orca.backend, self.device)  # errors name env.orca.backend
         self.state = CrowdState.zeros(self.batch_size, self.num_agents, self.device, dtype)
+        can_fuse = self.device.type == "cpu" and step_numba.available()
+        if fused and not can_fuse:
+            raise ValueError(f"fused step kernels run on CPU with numba installed (device {self.device}, numba "
+                             f"{'installed' if step_numba.available() else 'missing'})")
+        self.fused = can_fuse if fused is None else bool(fused)
         self._started = False
         # replay: the recorded crowd, and each env's grid index into it (advanced by every step)
         self.replay: ReplayTracks | None = None
@@ -189,7 +199,8 @@ class CrowdSim:
         else:
             self.replay_index, vel, crowd = self.replay.step(s, self.replay_index, cfg)
 
-        d_min = swept_distance(s.robot_pos, robot_vel, s.robot_radius, s.pos, vel, s.radius, s.mask, dt)
+        swept = step_numba.swept_distance_fused if self.fused else swept_distance
+        d_min = swept(s.robot_pos, robot_vel, s.robot_radius, s.pos, vel, s.radius, s.mask, dt)
         if cfg.collision_check == "swept":
             d_check = d_min
         else:
@@ -294,6 +305,16 @@ class CrowdSim:
         The draws of env b depend on (``key[b]``, ``step[b]``) alone."""
         cfg = self.cfg
         goal = s.goal
+        if self.fused:  # the same decisions in one pass (step_numba.goal_flags_fused)
+            if not (cfg.end_goal_change_prob > 0 or cfg.goal_change_interval > 0 and cfg.goal_change_prob > 0):
+                return goal, timer
+            which, timer, count = step_numba.goal_flags_fused(key.to(self.device), step, pos, goal, s.radius,
+                                                              s.mask, s.is_static, timer, cfg, self.dt)
+            if count == 0:
+                return goal, timer
+            new = redraw_goals(key.to(self.device), step, cfg, pos, goal, s.radius, s.mask, s.is_static, which,
+                               robot_pos=robot_pos, robot_goal=s.robot_goal)
+            return torch.where(which.unsqueeze(-1), new.to(goal.dtype), goal), timer
         moving = s.mask & ~s.is_static
         candidates = None
         arrived = periodic = None
