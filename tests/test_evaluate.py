@@ -227,6 +227,14 @@ def test_a_policy_trained_for_another_robot_is_refused_naming_each_field(tmp_pat
     assert not (tmp_path / "run" / "metrics.json").exists()
 
 
+def test_a_bad_env_field_is_not_reported_as_an_eval_field():
+    from navidiff.eval.config_check import check_eval_config
+
+    with pytest.raises(ValueError, match=r"^env.orca.backend='triton': unknown ORCA backend") as err:
+        check_eval_config(_cfg("eval.humans=[3,5]", "env.orca.backend=triton"))
+    assert "eval.humans" not in str(err.value)
+
+
 @pytest.mark.parametrize("override, message", [
     ("eval.episodes=0", "eval.episodes=0: must be an integer >= 1"),
     ("eval.humans=[-1]", "eval.humans=[-1]: must be null (the env's num_humans) or a non-empty list of integers >= 0"),

@@ -124,14 +124,16 @@ def test_ray_launcher_config() -> None:
     assert OmegaConf.to_container(cfg.hydra.launcher.ray.remote) == {"num_cpus": 1, "num_gpus": 0}
 
 
-def _two_job_sweep(tmp_path: Path, launcher: str, *overrides: str) -> tuple[Path, str]:
+def _two_job_sweep(tmp_path: Path, launcher: str, *overrides: str, env: dict[str, str] | None = None
+                   ) -> tuple[Path, str]:
     """`recipes/evaluate.py -m hydra/launcher=<launcher> ... seed=0,1` on env=tiny in a subprocess: checks each
     job's report (its own seed, 4 episodes) and returns the sweep folder and the command's output."""
     sweep = tmp_path / "sweep"
     cmd = [sys.executable, str(REPO / "recipes" / "evaluate.py"), "-m", f"hydra/launcher={launcher}",
            "policy=linear", "env=tiny", "eval.episodes=4", "eval.humans=[2]", "eval.bootstrap=10",
            "eval.render_episodes=[]", "threads=1", "seed=0,1", f"hydra.sweep.dir={sweep}", *overrides]
-    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=240)
+    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=240,
+                          env={**os.environ, **(env or {})})
     output = proc.stdout + proc.stderr
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     seeds = []
@@ -171,8 +173,9 @@ def test_two_jobs_through_local_submitit(tmp_path: Path) -> None:
 def test_two_jobs_through_local_ray(tmp_path: Path) -> None:
     """`recipes/evaluate.py -m hydra/launcher=ray ... seed=0,1` on a local Ray (started and stopped by the command):
     both jobs ran as Ray tasks in worker processes, and each wrote its own report."""
+    # Ray starts its workers at niceness 15: beside a training on the same cores they would wait for minutes
     sweep, output = _two_job_sweep(tmp_path, "ray", "+hydra.launcher.ray.init.num_cpus=2",
-                                   "+hydra.launcher.ray.init.include_dashboard=false")
+                                   "+hydra.launcher.ray.init.include_dashboard=false", env={"RAY_worker_niceness": "0"})
     assert "Ray Launcher is launching 2 jobs" in output and "Started a local Ray instance" in output
     # Ray prefixes a task's output with "(_run_job pid=N)": each job's report line names the worker that ran it
     reports = re.findall(r"\(_run_job pid=(\d+)\)\S*\s+report: (\S+)", output)

@@ -46,6 +46,7 @@ def check_eval_config(cfg: DictConfig, settings: bool = True) -> None:
             fail("humans", humans, "must be null (the env's num_humans) or a non-empty list of integers >= 0")
         elif settings:
             env = OmegaConf.to_container(cfg.env, resolve=True)
+            EnvConfig.from_dict(env).validate()  # a bad env field is its own error, not one of eval.humans
             for h in humans:
                 try:
                     EnvConfig.from_dict({**env, "num_humans": h}).validate()
