@@ -317,9 +317,11 @@ def test_bench_train_runs_a_pipeline_stage_as_configured() -> None:
     spec.loader.exec_module(bench)
     over = bench.stage_overrides(REPO_ROOT, "navidiff", "pretrain")
     pretrain = OmegaConf.load(REPO_ROOT / "conf" / "experiment" / "navidiff.yaml").pretrain
+    ppo = OmegaConf.load(REPO_ROOT / "conf" / "algo" / "ppo.yaml")
     assert over[:2] == ["algo=ppo", "pretrain=null"]
-    assert f"algo.epochs={pretrain.epochs}" in over and pretrain.epochs != OmegaConf.load(
-        REPO_ROOT / "conf" / "algo" / "ppo.yaml").epochs
+    own = {f"algo.{k}={json.dumps(v)}" for k, v in pretrain.items() if k not in ("num_envs", "rollout_steps")
+           and v != ppo[k]}
+    assert "algo.lr=0.001" in own and set(over[2:]) == own  # the stage's lr (algo/ppo: NaviSTAR's 4e-5), ...
     assert not any(o.startswith(("algo.num_envs=", "algo.rollout_steps=")) for o in over)
     assert bench.stage_overrides(REPO_ROOT, "navistar", "all") == []
 

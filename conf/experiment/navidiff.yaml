@@ -17,7 +17,6 @@ pretrain:  # PPO pre-training budget (as experiment=navistar)
   rollout_steps: 25  # steps per env per iteration: 1600 frames
   total_frames: 200000  # frames of pre-training; over 1M frames this stage's curves flatten at ~700k (docs/training.md § Learning curves), the budget proposed for Table I
   lr: 1.0e-3  # as experiment=navistar
-  epochs: 3  # PPO passes over each batch (NaviSTAR: 5): the diffusion actor's update is ~90 % of an iteration, 3 epochs make the stage ~1.6x faster per frame (docs/training.md § Speed)
   anneal_lr: true  # as experiment=navistar: linear decay to 0 over the stage's frames
 model:  # I_C into every network that judges it (measured on Table P, seed 0: docs/models.md)
   actor:  # conf/model/actor/diffusion.yaml

@@ -5,9 +5,8 @@
 #   python recipes/train.py -m sweep=table1 hydra/launcher=submitit_slurm           # the same on a Slurm cluster
 #   python recipes/table.py outputs/table1/*/seed* outputs/table1/navidiff/seed*/pretrain --out outputs/table1/table.md --chart outputs/table1/fig3.png
 # Learned methods train at 10 humans (env.num_humans) and are tested at eval.humans; every run keeps its
-# config.yaml beside its metrics.json. NaviDIFF runs its full pipeline (PPO pre-training at 3 PPO epochs where the
-# others train 5, then RLHF + SAC) and trains with per-episode preferences (experiment=navidiff); every row is tested
-# at the same fixed preference,
+# config.yaml beside its metrics.json. NaviDIFF runs its full pipeline (PPO pre-training, then RLHF + SAC) and trains
+# with per-episode preferences (experiment=navidiff); every row is tested at the same fixed preference,
 # eval.test_preference (conf/config.yaml: 0.25 m, no side, full speed), on the same test episodes.
 output_dir: outputs/table1  # run folders outputs/table1/<experiment>/seed<seed>
 hydra:  # the sweep itself

@@ -8,7 +8,7 @@ steps: 100  # diffusion steps of the beta schedule
 beta_start: 1.0e-4  # first beta of the linear schedule (LED)
 beta_end: 5.0e-2  # last beta of the linear schedule (LED)
 leap: 5  # kappa: the initializer jumps to step kappa, then kappa deterministic denoising steps
-hidden: 64  # width of the denoiser (epsilon network) layers and of the initializer's MLPs (design: 256; 64 is CPU-sized like the encoder defaults: the head is ~1.3x cheaper per PPO update than at 128, docs/training.md § Speed)
+hidden: 128  # width of the denoiser (epsilon network) layers and of the initializer's MLPs (design: 256; 128 is ~3x cheaper on CPU; 64 is another 1.3x per PPO update, measured with 3 epochs in docs/training.md § Speed: a lower social score)
 time_embed: 16  # width of the sinusoidal step embedding
 noise_scale: 0.0  # reverse-step noise (LED: 1e-5); 0 keeps the candidates a deterministic function of the state
 cond_width: 16  # width of the per-static-obstacle features pooled into I_C (mean and max)
