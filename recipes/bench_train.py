@@ -248,11 +248,10 @@ def main() -> None:
             stage = {REPO: stage_overrides(REPO, experiment, args.stage)}
             if base_root is not None:
                 stage[base_root] = stage_overrides(base_root, experiment, args.stage)
-            overrides = [*stage[REPO], *args.override]
             for b in args.num_envs:
                 for t in args.threads:
                     if base_root is None:
-                        own = overrides + args.current_override
+                        own = [*stage[REPO], *args.override, *args.current_override]
                         print(json.dumps(run_worker(REPO, experiment, b, t, args, own, args.rollout_steps)),
                               flush=True)
                         continue

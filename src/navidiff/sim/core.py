@@ -36,6 +36,7 @@ from navidiff.sim.scenarios import Scene, redraw_goals, sample_scene
 from navidiff.sim.social_force import sf_step
 from navidiff.sim.state import CrowdState
 from navidiff.sim import step_numba
+from navidiff.sim.scenarios_numba import use_fused
 
 
 @dataclass
@@ -103,11 +104,7 @@ class CrowdSim:
         self._orca_pad = cfg.orca.radius_inflation + cfg.orca.safety_space
         self.orca_backend = resolve_backend(cfg.orca.backend, self.device)  # errors name env.orca.backend
         self.state = CrowdState.zeros(self.batch_size, self.num_agents, self.device, dtype)
-        can_fuse = self.device.type == "cpu" and step_numba.available()
-        if fused and not can_fuse:
-            raise ValueError(f"fused step kernels run on CPU with numba installed (device {self.device}, numba "
-                             f"{'installed' if step_numba.available() else 'missing'})")
-        self.fused = can_fuse if fused is None else bool(fused)
+        self.fused = use_fused(fused, self.device, "step")  # errors name the device and numba
         self._started = False
         # replay: the recorded crowd, and each env's grid index into it (advanced by every step)
         self.replay: ReplayTracks | None = None
@@ -305,21 +302,31 @@ class CrowdSim:
         The draws of env b depend on (``key[b]``, ``step[b]``) alone."""
         cfg = self.cfg
         goal = s.goal
-        if self.fused:  # the same decisions in one pass (step_numba.goal_flags_fused)
-            if not (cfg.end_goal_change_prob > 0 or cfg.goal_change_interval > 0 and cfg.goal_change_prob > 0):
-                return goal, timer
-            which, timer, count = step_numba.goal_flags_fused(key.to(self.device), step, pos, goal, s.radius,
-                                                              s.mask, s.is_static, timer, cfg, self.dt)
-            if count == 0:
-                return goal, timer
-            new = redraw_goals(key.to(self.device), step, cfg, pos, goal, s.radius, s.mask, s.is_static, which,
-                               robot_pos=robot_pos, robot_goal=s.robot_goal)
-            return torch.where(which.unsqueeze(-1), new.to(goal.dtype), goal), timer
+        if not (cfg.end_goal_change_prob > 0 or cfg.goal_change_interval > 0 and cfg.goal_change_prob > 0):
+            return goal, timer
+        key = key.to(self.device)
+        if self.fused:  # the same decisions in one pass
+            which, timer, count = step_numba.goal_flags_fused(key, step, pos, goal, s.radius, s.mask, s.is_static,
+                                                              timer, cfg, self.dt)
+        else:
+            which, timer = self._goal_flags(key, step, s, pos, timer)
+            count = 0 if which is None else int(which.sum())
+        if count == 0:
+            return goal, timer
+        new = redraw_goals(key, step, cfg, pos, goal, s.radius, s.mask, s.is_static, which,
+                           robot_pos=robot_pos, robot_goal=s.robot_goal)
+        return torch.where(which.unsqueeze(-1), new.to(goal.dtype), goal), timer
+
+    def _goal_flags(self, key: Tensor, step: Tensor, s: CrowdState, pos: Tensor, timer: Tensor
+                    ) -> tuple[Tensor | None, Tensor]:
+        """Which humans re-draw their goal (B, N) (None: no candidate at all) and the timer after the periodic
+        reset, by torch ops (the reference of `step_numba.goal_flags_fused`)."""
+        cfg = self.cfg
         moving = s.mask & ~s.is_static
         candidates = None
         arrived = periodic = None
         if cfg.end_goal_change_prob > 0:
-            arrived = moving & (torch.linalg.vector_norm(pos - goal, dim=-1) < s.radius)
+            arrived = moving & (torch.linalg.vector_norm(pos - s.goal, dim=-1) < s.radius)
             candidates = arrived
         if cfg.goal_change_interval > 0 and cfg.goal_change_prob > 0:
             # Half a step of tolerance against float drift of the accumulated timer.
@@ -328,19 +335,14 @@ class CrowdSim:
             periodic = moving & tick.unsqueeze(-1)
             candidates = periodic if candidates is None else candidates | periodic
         if candidates is None or not bool(candidates.any()):
-            return goal, timer
-        key = key.to(self.device)
+            return None, timer
         u = uniform(key, (2, moving.shape[1]), self.dtype, TAG["goal_coin"], step).transpose(0, 1)
         which = torch.zeros_like(moving)
         if arrived is not None:
             which = which | (arrived & (u[0] < cfg.end_goal_change_prob))
         if periodic is not None:
             which = which | (periodic & (u[1] < cfg.goal_change_prob))
-        if not bool(which.any()):
-            return goal, timer
-        new = redraw_goals(key, step, cfg, pos, goal, s.radius, s.mask, s.is_static, which,
-                           robot_pos=robot_pos, robot_goal=s.robot_goal)
-        return torch.where(which.unsqueeze(-1), new.to(goal.dtype), goal), timer
+        return which, timer
 
     def distance_now(self) -> Tensor:
         """(B,) robot-agent boundary distance of the current state (used after a reset)."""

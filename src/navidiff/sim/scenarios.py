@@ -254,14 +254,9 @@ def sample_scene(key: Tensor, cfg: EnvConfig, dtype: torch.dtype = torch.float32
 
 
 def _use_fused(fused: bool | None, key: Tensor) -> bool:
-    from navidiff.sim import scenarios_numba
+    from navidiff.sim.scenarios_numba import use_fused
 
-    if fused is None:
-        return key.device.type == "cpu" and scenarios_numba.available()
-    if fused and (key.device.type != "cpu" or not scenarios_numba.available()):
-        raise ValueError(f"fused scene kernels run on CPU with numba installed (device {key.device}, numba "
-                         f"{'installed' if scenarios_numba.available() else 'missing'})")
-    return bool(fused)
+    return use_fused(fused, key.device, "scene")
 
 
 def _sample_scene_fused(key: Tensor, cfg: EnvConfig, dtype: torch.dtype) -> Scene:

@@ -28,12 +28,22 @@ try:  # numba is a dependency; without it `redraw_goals` keeps the torch path
 except ImportError:  # pragma: no cover - exercised only where numba is missing
     numba = None
 
-__all__ = ["available", "redraw_goals_fused", "sample_scene_fused"]
+__all__ = ["available", "redraw_goals_fused", "sample_scene_fused", "use_fused"]
 
 
 def available() -> bool:
     """Whether the fused kernels can run here (numba importable)."""
     return numba is not None
+
+
+def use_fused(fused: bool | None, device: torch.device, what: str) -> bool:
+    """Whether the fused ``what`` kernels run for tensors on ``device``: None = on CPU when numba is installed;
+    True where they cannot run raises, naming the device and numba's state."""
+    can = device.type == "cpu" and available()
+    if fused and not can:
+        raise ValueError(f"fused {what} kernels run on CPU with numba installed (device {device}, numba "
+                         f"{'installed' if available() else 'missing'})")
+    return can if fused is None else bool(fused)
 
 
 if numba is not None:
