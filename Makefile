@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 # torch is pinned in the same pip call as everything else so that no install can pull a CUDA build.
 PINS    := torch==2.13.0
 
-.PHONY: venv test demo bench clean browser-deps
+.PHONY: venv test demo bench gpu-check clean browser-deps
 
 venv: $(STAMP)
 
@@ -26,6 +26,16 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	$(VPY) recipes/bench_env.py --batch 1 64 1024 4096 --humans 5 10 15 --human-policy orca sf --threads 1 --steps 100 --device cpu
+
+# The GPU check (docs/simulator.md, GPU check): on a machine with CUDA, with a CUDA torch that already has the
+# dependencies (this Makefile's venv installs the CPU wheel): make gpu-check GPU_PY=python3. It refuses to run
+# without CUDA, runs the CUDA tests, then the env benchmark on the GPU up to B = 65,536 (gpu_check.jsonl).
+GPU_PY  ?= $(VPY)
+gpu-check:
+	$(GPU_PY) -c "import torch, sys; torch.cuda.is_available() or sys.exit('gpu-check: torch.cuda.is_available() is False')"
+	PYTHONPATH=src WANDB_MODE=disabled $(GPU_PY) -m pytest -q -rs tests/test_cuda.py tests/test_env.py tests/test_scenarios.py tests/test_social_force.py
+	PYTHONPATH=src $(GPU_PY) recipes/bench_env.py --device cuda --batch 1024 4096 16384 65536 --humans 10 15 \
+	  --human-policy orca sf --orca-backend auto --no-rvo2 --threads 1 --steps 50 | tee gpu_check.jsonl
 
 # Debian's Chromium + chromedriver for the labelling page's browser test (it skips without them, fails in CI):
 # installed with apt-get when missing and run as root (as CI is); otherwise a note says how.

@@ -5,12 +5,14 @@
     python recipes/bench_env.py --batch 64 1024 --humans 10 15 20 50 --orca-backend torch numba
 
 ``--orca-backend`` sets ``env.orca.backend`` (torch: the reference; numba: the fused CPU kernel;
-auto: the default, numba on CPU); a social-force run ignores it. ``--override`` passes Hydra
+auto: the env's default, numba on CPU); the default ``auto torch`` prints the env's figure and the
+torch path's, one line each; a social-force configuration runs once. ``--override`` passes Hydra
 overrides to the env config (e.g. ``env.circle_radius=12`` for 50 humans). ``--rvo2`` adds, per
 ORCA configuration, C++ RVO2 (``pyrvo``, a dev dependency) stepping the humans of the same scenes
 from Python: one RVO2 simulator holding every env's agents (envs 1 km apart, so they never
 interact), each step the preferred velocities set and the new positions read back, goal changes
-left out, so only the crowd step is timed (``rvo2_scene_steps_per_s``: env-steps / s, as the env's figure).
+left out, so only the crowd step is timed (``rvo2_scene_steps_per_s``: env-steps / s, as the env's figure);
+on by default when pyrvo is installed (``--no-rvo2`` skips it), on the first backend's line.
 
 Each configuration runs in a fresh subprocess (so that peak RSS and thread settings are its own).
 The robot takes uniformly random actions; finished envs are reset as a collector would
@@ -20,6 +22,7 @@ here asserts a speed.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import itertools
 import json
 import resource
@@ -121,21 +124,28 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--warmup", type=int, default=10)
     p.add_argument("--device", default="cpu")
     p.add_argument("--env", default="navistar", help="conf/env option")
-    p.add_argument("--orca-backend", nargs="+", default=["auto"], choices=["torch", "numba", "auto"],
-                   help="env.orca.backend values to compare")
+    p.add_argument("--orca-backend", nargs="+", default=["auto", "torch"], choices=["torch", "numba", "auto"],
+                   help="env.orca.backend values to compare (default: the env's own choice and the torch reference)")
     p.add_argument("--override", nargs="*", default=[], help="Hydra overrides of the env config")
-    p.add_argument("--rvo2", action="store_true", help="also time C++ RVO2 (pyrvo) on the same crowds (ORCA runs)")
+    p.add_argument("--rvo2", action=argparse.BooleanOptionalAction, default=None,
+                   help="also time C++ RVO2 (pyrvo) on the same crowds, on each ORCA configuration's first backend "
+                        "(default: when pyrvo is installed)")
     p.add_argument("--single", action="store_true", help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     if a.single:
         print(json.dumps(run_one(a.batch[0], a.humans[0], a.human_policy[0], a.threads[0], a.steps,
                                  a.device, a.env, a.warmup, a.orca_backend[0], a.override, a.rvo2)), flush=True)
         return
+    if a.rvo2 is None:
+        a.rvo2 = importlib.util.find_spec("pyrvo") is not None
     for b, h, pol, th, ob in itertools.product(a.batch, a.humans, a.human_policy, a.threads, a.orca_backend):
+        first = ob == a.orca_backend[0]
+        if pol != "orca" and not first:
+            continue  # social force has no ORCA backend: one row
         cmd = [sys.executable, __file__, "--single", "--batch", str(b), "--humans", str(h),
                "--human-policy", pol, "--threads", str(th), "--steps", str(a.steps),
                "--warmup", str(a.warmup), "--device", a.device, "--env", a.env, "--orca-backend", ob,
-               *(["--override", *a.override] if a.override else []), *(["--rvo2"] if a.rvo2 else [])]
+               *(["--override", *a.override] if a.override else []), *(["--rvo2"] if a.rvo2 and first else [])]
         out = subprocess.run(cmd, capture_output=True, text=True)
         if out.returncode != 0:
             print(json.dumps({"batch": b, "humans": h, "human_policy": pol, "threads": th, "orca_backend": ob,

@@ -93,6 +93,38 @@ def test_env_trajectories_agree_between_backends():
     assert (sims["torch"].state.pos - sims["numba"].state.pos).abs().max() < 1e-9
 
 
+@pytest.mark.parametrize("visible, num_static, dtype", [(False, 0, torch.float64), (True, 3, torch.float64),
+                                                       (False, 2, torch.float32), (True, 0, torch.float32)])
+def test_crowd_kernel_equals_the_torch_human_step(visible, num_static, dtype):
+    """`CrowdSim.human_velocities` through `crowd_velocities_numba` (preferred velocities, padded radii, the
+    visible robot as an extra agent, zeros for static and padded agents, all in one kernel) against the torch
+    lines around `orca_step`, state by state along a 40-step rollout."""
+    base = dataclasses.replace(EnvConfig(), num_humans=10, num_static=num_static,
+                               robot=dataclasses.replace(EnvConfig().robot, visible=visible))
+    ref, fused = (CrowdSim(dataclasses.replace(base, orca=OrcaConfig(backend=b)), 64, dtype=dtype)
+                  for b in ("torch", "numba"))
+    keys = first_keys(3, 64)
+    ref.reset(keys)
+    action = torch.tensor([0.4, -0.2], dtype=dtype).expand(64, 2)
+    moved = 0
+    for _ in range(40):
+        s = ref.state
+        want, got = ref.human_velocities(s), fused.human_velocities(s)
+        assert got.dtype == dtype and got.shape == want.shape
+        still = ~(s.mask & ~s.is_static)
+        assert (got[still] == 0).all()
+        d = (got - want).abs().amax(-1)
+        live = d[~still]
+        if dtype == torch.float64:
+            assert live.max() < 1e-12  # measured <= 3.4e-15 (sqrt rounding), 96 % bit-equal
+        else:  # measured: 82-83 % bit-equal, >= 99.8 % within 1e-5 at every step, max 2.8e-5
+            assert (live == 0).double().mean() >= 0.75
+            assert (live <= 1e-5).double().mean() >= 0.995 and live.max() < 1e-3
+        moved += int((got.norm(dim=-1) > 0).sum())
+        ref.step(action, keys)
+    assert moved > 64 * 10 * 30  # the humans were walking, not all stopped
+
+
 def test_backend_choice_and_errors():
     assert resolve_backend("auto", "cpu") == "numba"
     assert resolve_backend("auto", "cuda") == "torch"

@@ -32,9 +32,13 @@ def test_demo_writes_consistent_report(tmp_path):
 
 def test_bench_env_prints_one_json_line_per_configuration():
     out = _run("recipes/bench_env.py", "--env", "tiny", "--batch", "1", "8", "--humans", "3",
-               "--human-policy", "orca", "sf", "--steps", "5", "--warmup", "1")
+               "--human-policy", "orca", "sf", "--steps", "5", "--warmup", "1", "--no-rvo2")
     lines = [json.loads(line) for line in out.stdout.strip().splitlines()]
-    assert [(r["batch"], r["human_policy"]) for r in lines] == [(1, "orca"), (1, "sf"), (8, "orca"), (8, "sf")]
+    # by default ORCA runs on the env's backend and on the torch reference; social force once
+    assert [(r["batch"], r["human_policy"], r["orca_backend"]) for r in lines] == [
+        (1, "orca", "numba"), (1, "orca", "torch"), (1, "sf", None), (8, "orca", "numba"), (8, "orca", "torch"),
+        (8, "sf", None)]
+    assert not any("rvo2_scene_steps_per_s" in r for r in lines)
     for r in lines:
         assert {"batch", "humans", "human_policy", "threads", "device", "env_steps_per_s", "peak_rss_mb"} <= r.keys()
         assert r["env_steps_per_s"] > 0 and r["peak_rss_mb"] > 0 and r["humans"] == 3
@@ -186,6 +190,7 @@ def test_bench_env_compares_orca_backends_and_rvo2_in_one_run():
                "numba", "--steps", "3", "--warmup", "1", "--rvo2", "--override", "env.circle_radius=3.0")
     rows = [json.loads(line) for line in out.stdout.strip().splitlines()]
     assert [r["orca_backend"] for r in rows] == ["torch", "numba"]
+    assert rows[0]["rvo2_scene_steps_per_s"] > 0 and "rvo2_scene_steps_per_s" not in rows[1]  # RVO2 timed once
     for r in rows:
-        assert r["rvo2_scene_steps_per_s"] > 0 and r["env_steps_per_s"] > 0
+        assert r["env_steps_per_s"] > 0
         assert r["overrides"] == ["env.circle_radius=3.0"]

@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from navidiff.sim.rng import MASK32, TAG, episode_keys, fold, mix32, seed_key, uniform
+from navidiff.sim.rng import MASK32, TAG, _fold_torch, episode_keys, fold, mix32, seed_key, uniform
 
 N = 200_000
 
@@ -39,9 +39,12 @@ def test_fold_and_keys_match_plain_integer_arithmetic() -> None:
     keys = episode_keys(seed, torch.tensor([0, 7, 7]), torch.tensor([0, 0, 3]))
     assert keys.tolist() == [fold_py(int(seed_key(seed)), s, e) for s, e in ((0, 0), (7, 0), (7, 3))]
     assert fold(torch.tensor(5), 1, 2).item() == fold_py(5, 1, 2)
-    many = torch.arange(300, dtype=torch.int64)  # the fused (Numba) path: tensor counters, >= 64 elements
-    assert fold(many, 9, many).tolist() == [fold_py(k, 9, k) for k in range(300)]
-    assert fold(many[:10], 9, many[:10]).tolist() == [fold_py(k, 9, k) for k in range(10)]  # torch ops
+    many = torch.arange(300, dtype=torch.int64)
+    assert fold(many, 9, many).tolist() == [fold_py(k, 9, k) for k in range(300)]  # the fused (Numba) path
+    assert _fold_torch(many, 9, many).tolist() == [fold_py(k, 9, k) for k in range(300)]  # torch ops (CUDA)
+    grid = fold(torch.tensor([[3], [4]]), torch.tensor([1, 2, 5]), 7)  # broadcast counters: (2, 1) x (3,)
+    assert grid.tolist() == [[fold_py(k, c, 7) for c in (1, 2, 5)] for k in (3, 4)]
+    assert fold(torch.tensor([11]), ).tolist() == [fold_py(11)] == _fold_torch(torch.tensor([11])).tolist()
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])

@@ -29,7 +29,8 @@ from navidiff.sim.collision import pre_step_distance, swept_distance
 from navidiff.sim.config import COLLISION_CHECKS, HUMAN_POLICIES, EnvConfig
 from navidiff.sim.kinematics import robot_velocity
 from navidiff.sim.orca import orca_step, resolve_backend
-from navidiff.sim.replay import ReplayTracks, load_replay, scatter_rows
+from navidiff.sim.orca_numba import crowd_velocities_numba
+from navidiff.sim.replay import ReplayTracks, load_replay
 from navidiff.sim.rewards import compute_reward
 from navidiff.sim.rng import TAG, uniform
 from navidiff.sim.scenarios import Scene, redraw_goals, sample_scene
@@ -120,18 +121,20 @@ class CrowdSim:
             key: (k,) int64 episode keys of the envs to re-sample, in batch order (k = B without a mask,
                 or before the first reset).
             env_mask: (B,) or (B, 1) bool; only these envs are re-sampled, the others keep their
-                state bit for bit. Costs one host sync (the number of envs to sample).
+                state bit for bit. Costs one host sync (which envs to sample).
 
         Returns:
             the new :attr:`state`.
         """
         if env_mask is None or not self._started:
-            k, env_mask = self.batch_size, None
+            k, index = self.batch_size, None
         else:
-            env_mask = env_mask.reshape(self.batch_size).to(device=self.device, dtype=torch.bool)
-            k = int(env_mask.sum())
+            index = env_mask.reshape(self.batch_size).to(device=self.device, dtype=torch.bool).nonzero().squeeze(1)
+            k = index.numel()
             if k == 0:
                 return self.state
+            if k == self.batch_size:
+                index = None
         if key.shape != (k,):
             raise ValueError(f"CrowdSim.reset: key has shape {tuple(key.shape)}, expected ({k},): one episode key "
                              "per env to reset")
@@ -139,10 +142,10 @@ class CrowdSim:
         if self.replay is None:
             sub = self._state_from_scene(sample_scene(key, self.cfg, self.dtype), k)
         else:
-            scene, index, vel = self.replay.sample(key, self.cfg, self.dtype)
+            scene, start, vel = self.replay.sample(key, self.cfg, self.dtype)
             sub = dataclasses.replace(self._state_from_scene(scene, k), vel=vel)
-            self.replay_index = index if env_mask is None else scatter_rows(env_mask, index, self.replay_index)
-        self.state = sub if k == self.batch_size else self.state.scatter(env_mask, sub)
+            self.replay_index = start if index is None else self.replay_index.index_copy(0, index, start)
+        self.state = sub if index is None else self.state.scatter(index, sub)
         self._started = True
         return self.state
 
@@ -261,6 +264,15 @@ class CrowdSim:
             return torch.zeros_like(s.pos)
         visible = cfg.robot.visible
         always = torch.ones_like(s.mask[:, 0])  # the visible robot is always a real agent
+        if cfg.human_policy == "orca" and self.orca_backend == "numba":  # the lines below in one kernel
+            crowd = (s.pos, s.vel, s.radius, s.v_pref, s.mask)
+            if visible:
+                crowd = _append_agent(crowd, (s.robot_pos, s.robot_vel, s.robot_radius, s.robot_v_pref, always))
+            pos, vel, radius, v_pref, mask = crowd
+            o = cfg.orca
+            return crowd_velocities_numba(pos, vel, s.goal, radius, self._orca_pad, v_pref, mask, moving,
+                                          neighbor_dist=o.neighbor_dist, max_neighbors=o.max_neighbors,
+                                          time_horizon=o.time_horizon, dt=self.dt)
         if cfg.human_policy == "orca":
             d = s.goal - s.pos
             # d / |d| if |d| > 1 else d  ==  d / max(|d|, 1)

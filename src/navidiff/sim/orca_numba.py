@@ -22,6 +22,7 @@ import torch
 from torch import Tensor
 
 from navidiff.sim.orca import RVO_EPSILON
+from navidiff.sim.rng import njit
 
 try:  # numba is a dependency; the guard lets the torch path work in an environment without it
     import numba
@@ -45,7 +46,7 @@ def _constants(dtype: np.dtype, time_horizon: float, dt: float, neighbor_dist: f
 
 
 def _jit(fn):
-    return numba.njit(cache=True, nogil=True)(fn) if numba is not None else fn
+    return njit(fn) if numba is not None else fn
 
 
 @_jit
@@ -132,9 +133,15 @@ def _lp3(ldx, ldy, lpx, lpy, n, begin, radius, rx, ry, pdx, pdy, ppx, ppy, c):
 
 
 @_jit
-def _orca_kernel(pos, vel, pref, rad, vmax, mask, max_neighbors, c, out):
-    """pos, vel, pref (B, N, 2), rad, vmax (B, N), mask (B, N) bool -> out (B, N, 2), all one dtype."""
-    b_size, n = mask.shape
+def _orca_kernel(pos, vel, pref, rad, pad, vmax, mask, moving, from_goal, max_neighbors, c, out):
+    """pos, vel (B, N, 2), rad, vmax, mask (B, N) -> out (B, H, 2) for agents 0..H-1 (H <= N), all one dtype.
+
+    The velocity of agent a < H is computed when ``moving[a]`` (B, H), else it is zero; radii are ``rad + pad``
+    (pad added in the arrays' dtype, as the torch path adds it); ``pref`` (B, H, 2) holds the preferred
+    velocities, or with ``from_goal`` the goals, the preferred velocity then d / max(|d|, 1) with d = goal - pos.
+    """
+    b_size, n_out = moving.shape
+    n = mask.shape[1]
     k_max = n - 1 if max_neighbors < 0 else min(max_neighbors, n - 1)
     cap = max(k_max, 1)
     nb_d = np.empty(n, dtype=pos.dtype)
@@ -146,13 +153,14 @@ def _orca_kernel(pos, vel, pref, rad, vmax, mask, max_neighbors, c, out):
     half, tiny = c[_C_HALF], c[_C_TINY]
     inv_tau, inv_dt, nd2 = c[_C_INV_TAU], c[_C_INV_DT], c[_C_ND2]
     for b in range(b_size):
-        for a in range(n):
-            if not mask[b, a]:
+        for a in range(n_out):
+            if not moving[b, a]:
                 out[b, a, 0] = c[_C_ZERO]
                 out[b, a, 1] = c[_C_ZERO]
                 continue
             own_px, own_py = pos[b, a, 0], pos[b, a, 1]
             own_vx, own_vy = vel[b, a, 0], vel[b, a, 1]
+            own_r = rad[b, a] + pad
             # neighbours strictly inside neighbor_dist, nearest first (insertion keeps index order on ties)
             cnt = 0
             if k_max > 0:
@@ -174,7 +182,7 @@ def _orca_kernel(pos, vel, pref, rad, vmax, mask, max_neighbors, c, out):
                 j = nb_i[q]
                 rpx, rpy = pos[b, j, 0] - own_px, pos[b, j, 1] - own_py
                 rvx, rvy = own_vx - vel[b, j, 0], own_vy - vel[b, j, 1]
-                comb_r = rad[b, a] + rad[b, j]
+                comb_r = own_r + (rad[b, j] + pad)
                 comb_sq = comb_r * comb_r
                 dist_sq = rpx * rpx + rpy * rpy
                 if dist_sq <= comb_sq:  # already colliding: resolve within one time step
@@ -203,7 +211,12 @@ def _orca_kernel(pos, vel, pref, rad, vmax, mask, max_neighbors, c, out):
                 ldx[q], ldy[q] = dx, dy
                 lpx[q], lpy[q] = own_vx + half * ux, own_vy + half * uy
             r = vmax[b, a]
-            rx, ry, fail = _lp2(ldx, ldy, lpx, lpy, cnt, r, pref[b, a, 0], pref[b, a, 1], False, c)
+            ox, oy = pref[b, a, 0], pref[b, a, 1]
+            if from_goal:  # d / max(|d|, 1), as CrowdSim.human_velocities computes it
+                ox, oy = ox - own_px, oy - own_py
+                norm = max(np.sqrt(ox * ox + oy * oy), c[_C_ONE])
+                ox, oy = ox / norm, oy / norm
+            rx, ry, fail = _lp2(ldx, ldy, lpx, lpy, cnt, r, ox, oy, False, c)
             if fail < cnt:
                 rx, ry = _lp3(ldx, ldy, lpx, lpy, cnt, fail, r, rx, ry, pdx, pdy, ppx, ppy, c)
             out[b, a, 0] = rx
@@ -234,5 +247,22 @@ def orca_step_numba(
     m = mask.detach().to(torch.bool).contiguous().numpy()
     out = torch.empty(positions.shape, dtype=dtype)
     c = _constants(arrays[0].dtype, time_horizon, dt, neighbor_dist)
-    _orca_kernel(*arrays, m, int(max_neighbors), c, out.numpy())
+    p, v, pr, rad, vmax = arrays
+    _orca_kernel(p, v, pr, rad, c.dtype.type(0.0), vmax, m, m, False, int(max_neighbors), c, out.numpy())
+    return out
+
+
+def crowd_velocities_numba(pos: Tensor, vel: Tensor, goal: Tensor, radius: Tensor, pad: float, max_speed: Tensor,
+                           mask: Tensor, moving: Tensor, *, neighbor_dist: float, max_neighbors: int,
+                           time_horizon: float, dt: float) -> Tensor:
+    """New velocities of the H humans in one kernel call: what `CrowdSim.human_velocities` computes with torch
+    ops around `orca_step` (preferred velocities towards ``goal`` (B, H, 2), radii ``radius + pad``, zero for
+    the agents not ``moving`` (B, H)). ``pos``, ``vel``, ``radius``, ``max_speed``, ``mask`` hold N = H agents,
+    or H + 1 with the visible robot appended (its own velocity is not computed). -> (B, H, 2)."""
+    dtype = pos.dtype
+    p, v, g, rad, vmax = (t.detach().to(dtype).contiguous().numpy() for t in (pos, vel, goal, radius, max_speed))
+    c = _constants(p.dtype, time_horizon, dt, neighbor_dist)
+    out = torch.empty(moving.shape + (2,), dtype=dtype)
+    _orca_kernel(p, v, g, rad, c.dtype.type(pad), vmax, mask.detach().contiguous().numpy(),
+                 moving.detach().contiguous().numpy(), True, int(max_neighbors), c, out.numpy())
     return out

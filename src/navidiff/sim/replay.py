@@ -28,7 +28,7 @@ from navidiff.sim.scenarios import CANDIDATES_PER_ROUND, Scene
 from navidiff.sim.state import CrowdState
 
 __all__ = ["REPO_ROOT", "SCENE_DIR", "START_CLEAR_S", "ReplayTracks", "SceneDef", "assign_slots", "load_replay",
-           "load_scene_def", "read_rows", "resolve", "scatter_rows"]
+           "load_scene_def", "read_rows", "resolve"]
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
 SCENE_DIR = REPO_ROOT / "envs" / "replay"
@@ -393,9 +393,3 @@ def load_replay(
         starts=torch.as_tensor(start_index, device=f["device"]),
         offsets=tuple(offsets), track_names=names, n_max=n_max, dropped=dropped,
     )
-
-
-def scatter_rows(env_mask: Tensor, sub: Tensor, old: Tensor) -> Tensor:
-    """Writes ``sub`` (k rows, env order) into the rows of ``old`` flagged in ``env_mask`` (B,)."""
-    src = (env_mask.long().cumsum(0) - 1).clamp_min(0)
-    return torch.where(env_mask.view(-1, *([1] * (old.dim() - 1))), sub.index_select(0, src), old)

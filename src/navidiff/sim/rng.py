@@ -27,7 +27,16 @@ try:  # numba is a dependency (the fused ORCA); without it the same integers com
 except ImportError:  # pragma: no cover - exercised only where numba is missing
     numba = None
 
-__all__ = ["MASK32", "TAG", "episode_keys", "fold", "mix32", "seed_key", "uniform"]
+__all__ = ["MASK32", "TAG", "episode_keys", "fold", "mix32", "njit", "seed_key", "uniform"]
+
+
+def njit(fn=None, **options):
+    """``numba.njit`` with the options every kernel of `navidiff.sim` uses: compiled on first use and cached
+    beside its file (``cache=True``), the GIL released, and NumPy's error model: a float division by zero
+    gives inf / nan, as torch does, instead of raising, so the compiled loops carry no zero-test branch
+    (the ORCA kernel ~10 % faster, interleaved timing, with the same bits). ``@njit`` or ``@njit(inline="always")``."""
+    jit = numba.njit(cache=True, nogil=True, error_model="numpy", **options)
+    return jit if fn is None else jit(fn)
 
 MASK32 = 0xFFFFFFFF
 _M1, _M2 = 0x7FEB352D, 0x68E31DA5  # odd multipliers < 2^31: x * m < 2^63 for x < 2^32
@@ -56,9 +65,9 @@ def _mix(x):
 
 
 if numba is not None:
-    _mix_nb = numba.njit(cache=True, nogil=True, inline="always")(_mix)
+    _mix_nb = njit(_mix, inline="always")
 
-    @numba.njit(cache=True, nogil=True)
+    @njit
     def _mix_array(x: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
         out = np.empty_like(x)
         flat, res = x.ravel(), out.ravel()
@@ -66,7 +75,7 @@ if numba is not None:
             res[i] = _mix_nb(flat[i])
         return out
 
-    @numba.njit(cache=True, nogil=True, inline="always")
+    @njit(inline="always")
     def _u_nb(k, e, wide):  # pragma: no cover - compiled
         """Element e of the draw with folded key k: float64 value on the float32 (24-bit) or float64 grid."""
         if wide:
@@ -75,7 +84,7 @@ if numba is not None:
             return (hi * 67108864 + lo) * (1.0 / 9007199254740992.0)
         return (_mix_nb(k ^ _mix_nb(e + _SALT)) >> 8) * (1.0 / 16777216.0)
 
-    @numba.njit(cache=True, nogil=True, inline="always")
+    @njit(inline="always")
     def _fold_nb(key, counters):  # pragma: no cover - compiled
         """`fold` of one key with a 1-D array of counters."""
         h = 0
@@ -83,7 +92,15 @@ if numba is not None:
             h = _mix_nb(h ^ _mix_nb((counters[j] + _SALT) & MASK32))
         return _mix_nb(key ^ h)
 
-    @numba.njit(cache=True, nogil=True)
+    @njit
+    def _fold_rows(key: np.ndarray, ctr: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+        """`fold` row by row: key (P,), counters (P, m) -> (P,)."""
+        out = np.empty_like(key)
+        for p in range(key.shape[0]):
+            out[p] = _fold_nb(key[p], ctr[p])
+        return out
+
+    @njit
     def _uniform_nb(key: np.ndarray, ctr: np.ndarray, n: int, wide: bool) -> np.ndarray:  # pragma: no cover
         """`uniform` in one pass: key (P,), counters (P, m) -> (P, n) float64 values (float32 grid if not wide)."""
         out = np.empty((key.shape[0], n), dtype=np.float64)
@@ -115,7 +132,20 @@ def _combine(counters: tuple[int | Tensor, ...], device: torch.device) -> int | 
 
 def fold(key: Tensor, *counters: int | Tensor) -> Tensor:
     """``key`` (int64, any shape) combined with the counters (ints or int64 tensors broadcasting with
-    ``key``): ``mix32(key ^ combine(counters))``, `_combine` hashing the counters in order."""
+    ``key``): ``mix32(key ^ combine(counters))``, `_combine` hashing the counters in order. On CPU with numba
+    one compiled pass (`_fold_nb` row by row), elsewhere `_fold_torch`: the same integers."""
+    if numba is None or key.device.type != "cpu":
+        return _fold_torch(key, *counters)
+    shapes = {c.shape for c in counters if isinstance(c, Tensor)} - {key.shape}
+    shape = torch.broadcast_shapes(key.shape, *shapes) if shapes else key.shape
+    ctr = torch.stack([torch.as_tensor(c, dtype=torch.int64).expand(shape).reshape(-1) for c in counters], -1) \
+        if counters else torch.zeros(math.prod(shape), 0, dtype=torch.int64)
+    out = _fold_rows(key.expand(shape).reshape(-1).contiguous().numpy(), ctr.contiguous().numpy())
+    return torch.from_numpy(out).reshape(shape)
+
+
+def _fold_torch(key: Tensor, *counters: int | Tensor) -> Tensor:
+    """`fold` by torch ops (any device)."""
     h = _combine(counters, key.device)
     return mix32(key ^ h)
 
@@ -164,7 +194,7 @@ def uniform(key: Tensor, shape: tuple[int, ...], dtype: torch.dtype, *counters: 
 
 def _uniform_torch(key: Tensor, n: int, dtype: torch.dtype, counters: tuple[int | Tensor, ...]) -> Tensor:
     """`uniform` by torch ops (any device): (P, n)."""
-    k = fold(key, *counters).unsqueeze(-1)  # (P, 1)
+    k = _fold_torch(key, *counters).unsqueeze(-1)  # (P, 1)
     dev = str(key.device)
     if dtype == torch.float32:
         h = mix32(k ^ _element_hash(n, dev, -1))

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from navidiff.sim.rng import TAG
+from navidiff.sim.rng import TAG, njit
 
 try:  # numba is a dependency; without it `redraw_goals` keeps the torch path
     import numba
@@ -49,7 +49,7 @@ def use_fused(fused: bool | None, device: torch.device, what: str) -> bool:
 if numba is not None:
     from navidiff.sim.rng import _fold_nb, _u_nb as _u
 
-    @numba.njit(cache=True, nogil=True, inline="always")
+    @njit(inline="always")
     def _candidate(k, e0, kind, side, big_r, noise, width, half, wide):  # pragma: no cover - compiled
         """Candidate point from the draws e0, e0 + 1 (, e0 + 2) of folded key k: kind 0 a circle-crossing
         point (`scenarios._circle_points`), 1 a square-crossing point on ``side``, 2 uniform in [-half, half]^2."""
@@ -61,14 +61,18 @@ if numba is not None:
         return (big_r * math.cos(a) + noise * (2.0 * _u(k, e0 + 1, wide) - 1.0),
                 big_r * math.sin(a) + noise * (2.0 * _u(k, e0 + 2, wide) - 1.0))
 
-    @numba.njit(cache=True, nogil=True)
+    @njit
     def _redraw_kernel(key, step, pos, goal, radius, mask, is_static, which, robot, has_robot, square, big_r,
                        noise, width, clearance, robot_r, rounds, cands, tag, wide):  # pragma: no cover
+        """The state arrays in their own dtype (read as float64), robot (B, R, 2) float64 -> the goals (B, N, 2)
+        in goal's dtype: a copy with the re-drawn rows written (each env's goals held in float64 meanwhile)."""
         b_n, n = mask.shape
         new = goal.copy()
         width_u = 2 if square else 3
         ctr = np.zeros(4, dtype=np.int64)
         prop = np.zeros((n, 2))
+        cur = np.zeros((n, 2))  # env b's goals in float64, updated after each round
+        rad = np.zeros(n)
         proposed = np.zeros(n, dtype=np.bool_)
         pending = np.zeros(n, dtype=np.bool_)
         for b in range(b_n):
@@ -78,6 +82,8 @@ if numba is not None:
                 todo = todo or pending[i]
             if not todo:
                 continue
+            for i in range(n):
+                cur[i, 0], cur[i, 1], rad[i] = float(goal[b, i, 0]), float(goal[b, i, 1]), float(radius[b, i])
             for r in range(rounds):
                 left = False
                 for i in range(n):
@@ -94,13 +100,13 @@ if numba is not None:
                         for m in range(n):
                             if m == i or not mask[b, m]:
                                 continue
-                            need = radius[b, i] + radius[b, m] + clearance
-                            if math.hypot(x - pos[b, m, 0], y - pos[b, m, 1]) < need or \
-                                    math.hypot(x - new[b, m, 0], y - new[b, m, 1]) < need:
+                            need = rad[i] + rad[m] + clearance
+                            if math.hypot(x - float(pos[b, m, 0]), y - float(pos[b, m, 1])) < need or \
+                                    math.hypot(x - cur[m, 0], y - cur[m, 1]) < need:
                                 ok = False
                                 break
                         if ok and has_robot:
-                            need = radius[b, i] + robot_r + clearance
+                            need = rad[i] + robot_r + clearance
                             for j in range(robot.shape[1]):
                                 if math.hypot(x - robot[b, j, 0], y - robot[b, j, 1]) < need:
                                     ok = False
@@ -116,11 +122,12 @@ if numba is not None:
                     clash = False
                     for j in range(i):
                         if proposed[j] and math.hypot(prop[i, 0] - prop[j, 0], prop[i, 1] - prop[j, 1]) < \
-                                radius[b, i] + radius[b, j] + clearance:
+                                rad[i] + rad[j] + clearance:
                             clash = True
                             break
                     if not clash:
-                        new[b, i, 0], new[b, i, 1] = prop[i, 0], prop[i, 1]
+                        cur[i, 0], cur[i, 1] = prop[i, 0], prop[i, 1]
+                        new[b, i, 0], new[b, i, 1] = prop[i, 0], prop[i, 1]  # rounded to goal's dtype
                         pending[i] = False
         return new
 
@@ -128,29 +135,28 @@ if numba is not None:
 def redraw_goals_fused(key: Tensor, step: Tensor, cfg, pos: Tensor, goal: Tensor, radius: Tensor, mask: Tensor,
                        is_static: Tensor, which: Tensor, robot_pos: Tensor | None, robot_goal: Tensor | None,
                        candidates: int) -> Tensor:
-    """`redraw_goals` on CPU tensors through `_redraw_kernel` -> (B, N, 2) in ``pos``'s dtype."""
+    """`redraw_goals` on CPU tensors through `_redraw_kernel` -> (B, N, 2) in ``goal``'s dtype."""
     robot = [p for p in (robot_pos, robot_goal) if p is not None]
     b = pos.shape[0]
     rob = torch.stack(robot, 1).double() if robot else pos.new_zeros(b, 0, 2, dtype=torch.float64)
-    f64 = lambda x: x.detach().double().contiguous().numpy()  # noqa: E731
+    arr = lambda x: x.detach().contiguous().numpy()  # noqa: E731
     new = _redraw_kernel(
-        key.contiguous().numpy(), step.to(torch.int64).contiguous().numpy(), f64(pos), f64(goal), f64(radius),
-        mask.contiguous().numpy(), is_static.contiguous().numpy(), which.contiguous().numpy(), rob.numpy(),
-        bool(robot), cfg.scenario == "square_crossing", float(cfg.circle_radius), float(cfg.start_noise),
-        float(cfg.square_width), float(cfg.placement_clearance), float(cfg.robot.radius),
+        arr(key), arr(step.to(torch.int64)), arr(pos), arr(goal), arr(radius), arr(mask), arr(is_static), arr(which),
+        rob.numpy(), bool(robot), cfg.scenario == "square_crossing", float(cfg.circle_radius),
+        float(cfg.start_noise), float(cfg.square_width), float(cfg.placement_clearance), float(cfg.robot.radius),
         int(cfg.max_placement_rounds), int(candidates), int(TAG["goal"]), pos.dtype == torch.float64)
-    return torch.from_numpy(new).to(pos.dtype)
+    return torch.from_numpy(new)
 
 
 if numba is not None:
-    @numba.njit(cache=True, nogil=True)
+    @njit
     def _clear(x, y, r_i, pts, rads, ok_pts, k_n, clearance):  # pragma: no cover - compiled
         for k in range(k_n):
             if ok_pts[k] and math.hypot(x - pts[k, 0], y - pts[k, 1]) < r_i + rads[k] + clearance:
                 return False
         return True
 
-    @numba.njit(cache=True, nogil=True)
+    @njit
     def _scene_kernel(key, n_h, n, randomize, r_lo, r_hi, v_lo, v_hi, human_r, human_v, robot_r, square, big_r,
                       noise, width, clearance, rounds, cands, tags, wide):  # pragma: no cover - compiled
         """-> robot (B, 2), pos (B, N, 2), goal (B, N, 2), radius (B, N), v_pref (B, N), failed (B,) agent

@@ -122,16 +122,7 @@ class CrowdState:
             out[k] = torch.where(m, getattr(other, k), mine)
         return CrowdState(**out)
 
-    def scatter(self, env_mask: Tensor, sub: "CrowdState") -> "CrowdState":
-        """Write ``sub`` (batch ``k = env_mask.sum()``, in env order) into the flagged envs.
-
-        Each sub-state row is first gathered to its env slot (a cumulative-sum index, no host
-        sync), then selected with ``torch.where``; ``sub`` must have at least one env.
-        """
-        src = (env_mask.long().cumsum(0) - 1).clamp_min(0)
-        out = {}
-        for k, mine in self.tensors().items():
-            full = getattr(sub, k).index_select(0, src)
-            m = env_mask.view(-1, *([1] * (mine.dim() - 1)))
-            out[k] = torch.where(m, full, mine)
-        return CrowdState(**out)
+    def scatter(self, index: Tensor, sub: "CrowdState") -> "CrowdState":
+        """A copy with ``sub`` (batch ``k``) written into the envs ``index`` (k,) int64, one ``index_copy``
+        per field (the tensors of self are left unchanged: earlier observations may hold them)."""
+        return CrowdState(**{k: mine.index_copy(0, index, getattr(sub, k)) for k, mine in self.tensors().items()})

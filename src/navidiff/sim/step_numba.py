@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from navidiff.sim.rng import TAG
+from navidiff.sim.rng import TAG, njit
 from navidiff.sim.scenarios_numba import available, numba  # numba or None, and whether the kernels can run
 
 __all__ = ["available", "goal_flags_fused", "swept_distance_fused"]
@@ -28,7 +28,7 @@ __all__ = ["available", "goal_flags_fused", "swept_distance_fused"]
 if numba is not None:
     from navidiff.sim.rng import _fold_nb, _u_nb
 
-    @numba.njit(cache=True, nogil=True)
+    @njit
     def _swept_kernel(rp, rv, rr, pos, vel, radius, mask, dt, tiny, zero, inf):  # pragma: no cover - compiled
         b_n, n = mask.shape
         out = np.empty(b_n, dtype=pos.dtype)
@@ -50,7 +50,7 @@ if numba is not None:
             out[b] = best
         return out
 
-    @numba.njit(cache=True, nogil=True)
+    @njit
     def _goal_flags_kernel(key, step, pos, goal, radius, mask, is_static, timer, end_prob, use_end,
                            tick_at, periodic_prob, use_periodic, tag, wide, zero):  # pragma: no cover - compiled
         b_n, n = mask.shape
