@@ -42,10 +42,10 @@ def _compose(overrides: list[str]):
 
 
 def test_groups_are_complete() -> None:
-    assert GROUPS == {"algo": ["none", "ppo", "rlhf", "sac"], "logger": ["csv", "none", "wandb"], "model/ph": ["none", "port_hamiltonian"],
-                      "sweep": ["ablation", "table1"],
-                      "experiment": ["cadrl", "demo", "dsrnn", "navidiff", "navistar", "navistar_diff", "navistar_ph",
-                                     "orca", "rgl", "sarl", "social_force"]}
+    assert GROUPS == {"algo": ["none", "ppo", "rlhf", "sac", "value"], "logger": ["csv", "none", "wandb"],
+                      "model/ph": ["none", "port_hamiltonian"], "sweep": ["ablation", "table1"],
+                      "experiment": ["cadrl", "cadrl_value", "demo", "dsrnn", "navidiff", "navistar", "navistar_diff",
+                                     "navistar_ph", "orca", "rgl", "rgl_value", "sarl", "sarl_value", "social_force"]}
 
 
 def test_seed_streams_are_disjoint() -> None:
@@ -59,8 +59,16 @@ def test_every_option_composes_and_instantiates(option, tmp_path, monkeypatch) -
     group, name = option
     cfg = _compose([f"{group}={name}", *SMALL, f"run_dir={tmp_path}"])
     if group == "experiment":
-        encoder = name if name in ("cadrl", "sarl", "rgl", "dsrnn") else "star"
+        base = name.removesuffix("_value")
+        encoder = base if base in ("cadrl", "sarl", "rgl", "dsrnn") else "star"
         assert cfg.experiment_name == name and cfg.model.encoder._target_.endswith(f"make_{encoder}_encoder")
+    if cfg.algo.name == "value":  # CrowdNav's value learning (tests/test_value.py): one V-learning iteration
+        from navidiff.train.value import make_value_learner
+
+        learner = make_value_learner(OmegaConf.merge(cfg, {"algo": {"train_batches": 2, "batch_size": 8}}))
+        row = learner.iteration({"iteration": 0, "frames": 0, "episodes": 0, "updates": 0})
+        assert row["episodes"] >= 4 and all(torch.isfinite(p).all() for p in learner.net.parameters())
+        return
     torch.manual_seed(0)
     env = make_train_env(cfg)
     actor, critic = make_models(cfg, env)

@@ -55,3 +55,7 @@ PH_GRAD_H = "ph_grad_H"  # (B, M, 4) dH/dx per agent [dq, dp] (debug=True only)
 CAND_ACTIONS = "cand_actions"  # (B, K, 2) pre-tanh locations of the K candidate actions (mixture components)
 LED_MU = "led_mu"  # (B, 2) initializer mean (pre-tanh)
 LED_LOGVAR = "led_logvar"  # (B, 1) initializer log-variance
+# --- value learning with a one-step lookahead (navidiff.models.lookahead / value, algo=value) ------
+ACTION_INDEX = "action_index"  # (B,) int64 index of ACTION in the discrete action set (CrowdNav's 81 actions)
+ACTION_VALUES = "action_values"  # (B, A) one-step lookahead values R(s, a) + gamma^(dt v_pref) V(s'_a)
+VALUE_TARGET = "value_target"  # (B, 1) regression target of V(s): Monte-Carlo return (IL) or TD(0) target (RL)

@@ -3,6 +3,7 @@
 * ``ppo``: `navidiff.train.on_policy.run_ppo`.
 * ``sac``: `navidiff.train.off_policy.run_sac` (environment reward).
 * ``rlhf``: `navidiff.train.rlhf.run_rlhf` (SAC on a reward learned from preferences).
+* ``value``: `navidiff.train.value.run_value` (CrowdNav's imitation + deep V-learning of a value network).
 * ``none``: no training; the non-learned ``cfg.policy`` (ORCA, social force, ...) is evaluated on
   the test protocol into ``run_dir`` (Table I rows of the non-learned baselines).
 
@@ -20,7 +21,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 __all__ = ["ALGORITHMS", "pretrain_config", "run_training"]
 
-ALGORITHMS = ("ppo", "sac", "rlhf", "none")
+ALGORITHMS = ("ppo", "sac", "rlhf", "value", "none")
 
 
 def pretrain_config(cfg: DictConfig) -> DictConfig:
@@ -67,6 +68,12 @@ def run_training(cfg: DictConfig) -> dict[str, Any]:
         return run_ppo(cfg)
     if name == "none":
         return evaluate_only(cfg)
+    if name == "value":
+        if cfg.get("pretrain"):
+            raise ValueError("algo=value: a `pretrain` (PPO) stage cannot precede value learning; pretrain=null")
+        from navidiff.train.value import run_value
+
+        return run_value(cfg)
     stages: list[dict[str, Any]] = []
     if cfg.get("pretrain"):
         from navidiff.train.on_policy import run_ppo
