@@ -264,45 +264,26 @@ class CrowdSim:
             return torch.zeros_like(s.pos)
         visible = cfg.robot.visible
         always = torch.ones_like(s.mask[:, 0])  # the visible robot is always a real agent
-        if cfg.human_policy == "orca" and self.orca_backend == "numba":  # the lines below in one kernel
-            crowd = (s.pos, s.vel, s.radius, s.v_pref, s.mask)
-            if visible:
-                crowd = _append_agent(crowd, (s.robot_pos, s.robot_vel, s.robot_radius, s.robot_v_pref, always))
-            pos, vel, radius, v_pref, mask = crowd
-            o = cfg.orca
-            return crowd_velocities_numba(pos, vel, s.goal, radius, self._orca_pad, v_pref, mask, moving,
-                                          neighbor_dist=o.neighbor_dist, max_neighbors=o.max_neighbors,
-                                          time_horizon=o.time_horizon, dt=self.dt)
+        crowd = (s.pos, s.vel, s.radius, s.v_pref, s.mask)
+        if visible:
+            crowd = _append_agent(crowd, (s.robot_pos, s.robot_vel, s.robot_radius, s.robot_v_pref, always))
+        pos, vel, radius, v_pref, mask = crowd
+        o = cfg.orca
+        orca_kw = dict(neighbor_dist=o.neighbor_dist, max_neighbors=o.max_neighbors, time_horizon=o.time_horizon,
+                       dt=self.dt)
+        if cfg.human_policy == "orca" and self.orca_backend == "numba":  # the torch lines below in one kernel
+            return crowd_velocities_numba(pos, vel, s.goal, radius, self._orca_pad, v_pref, mask, moving, **orca_kw)
         if cfg.human_policy == "orca":
             d = s.goal - s.pos
             # d / |d| if |d| > 1 else d  ==  d / max(|d|, 1)
             pref = d / torch.linalg.vector_norm(d, dim=-1, keepdim=True).clamp_min(1.0)
             pref = torch.where(moving.unsqueeze(-1), pref, 0.0)
-            crowd = (s.pos, s.vel, pref, s.radius + self._orca_pad, s.v_pref, s.mask)
-            if visible:
-                crowd = _append_agent(crowd, (s.robot_pos, s.robot_vel, s.robot_vel,
-                                              s.robot_radius + self._orca_pad, s.robot_v_pref, always))
-            pos, vel, pref, radius, max_speed, mask = crowd
-            o = cfg.orca
-            new = orca_step(
-                pos,
-                vel,
-                pref,
-                radius,
-                max_speed,
-                mask,
-                neighbor_dist=o.neighbor_dist,
-                max_neighbors=o.max_neighbors,
-                time_horizon=o.time_horizon,
-                dt=self.dt,
-                backend=self.orca_backend,
-            )
+            if visible:  # the robot's preferred velocity is its current one
+                pref = _append_agent((pref,), (s.robot_vel,))[0]
+            new = orca_step(pos, vel, pref, radius + self._orca_pad, v_pref, mask, **orca_kw,
+                            backend=self.orca_backend)
         else:
-            crowd = (s.pos, s.vel, s.goal, s.radius, s.v_pref, s.mask)
-            if visible:
-                crowd = _append_agent(crowd, (s.robot_pos, s.robot_vel, s.robot_goal, s.robot_radius,
-                                              s.robot_v_pref, always))
-            pos, vel, goal, radius, v_pref, mask = crowd
+            goal = _append_agent((s.goal,), (s.robot_goal,))[0] if visible else s.goal
             sf = cfg.sf
             new = sf_step(pos, vel, goal, radius, v_pref, mask, A=sf.A, B=sf.B, KI=sf.KI, dt=self.dt)
         return torch.where(moving.unsqueeze(-1), new[:, :n], 0.0)
@@ -325,9 +306,9 @@ class CrowdSim:
             count = 0 if which is None else int(which.sum())
         if count == 0:
             return goal, timer
-        new = redraw_goals(key, step, cfg, pos, goal, s.radius, s.mask, s.is_static, which,
-                           robot_pos=robot_pos, robot_goal=s.robot_goal)
-        return torch.where(which.unsqueeze(-1), new.to(goal.dtype), goal), timer
+        # redraw_goals returns a copy of goal with only the re-drawn rows changed, in goal's dtype
+        return redraw_goals(key, step, cfg, pos, goal, s.radius, s.mask, s.is_static, which,
+                            robot_pos=robot_pos, robot_goal=s.robot_goal), timer
 
     def _goal_flags(self, key: Tensor, step: Tensor, s: CrowdState, pos: Tensor, timer: Tensor
                     ) -> tuple[Tensor | None, Tensor]:

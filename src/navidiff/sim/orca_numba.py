@@ -241,15 +241,9 @@ def orca_step_numba(
     Reached through ``orca_step(..., backend=...)``, whose `resolve_backend` has already refused a
     missing numba or a non-CPU device with a message naming the field.
     """
-    dtype = positions.dtype
-    arrays = [t.detach().to(dtype).contiguous().numpy() for t in (positions, velocities, pref_velocities,
-                                                                  radius, max_speed)]
-    m = mask.detach().to(torch.bool).contiguous().numpy()
-    out = torch.empty(positions.shape, dtype=dtype)
-    c = _constants(arrays[0].dtype, time_horizon, dt, neighbor_dist)
-    p, v, pr, rad, vmax = arrays
-    _orca_kernel(p, v, pr, rad, c.dtype.type(0.0), vmax, m, m, False, int(max_neighbors), c, out.numpy())
-    return out
+    mask = mask.to(torch.bool)
+    return _run_kernel(positions, velocities, pref_velocities, radius, 0.0, max_speed, mask, mask, False,
+                       neighbor_dist, max_neighbors, time_horizon, dt)
 
 
 def crowd_velocities_numba(pos: Tensor, vel: Tensor, goal: Tensor, radius: Tensor, pad: float, max_speed: Tensor,
@@ -259,10 +253,19 @@ def crowd_velocities_numba(pos: Tensor, vel: Tensor, goal: Tensor, radius: Tenso
     ops around `orca_step` (preferred velocities towards ``goal`` (B, H, 2), radii ``radius + pad``, zero for
     the agents not ``moving`` (B, H)). ``pos``, ``vel``, ``radius``, ``max_speed``, ``mask`` hold N = H agents,
     or H + 1 with the visible robot appended (its own velocity is not computed). -> (B, H, 2)."""
+    return _run_kernel(pos, vel, goal, radius, pad, max_speed, mask, moving, True, neighbor_dist, max_neighbors,
+                       time_horizon, dt)
+
+
+def _run_kernel(pos: Tensor, vel: Tensor, pref: Tensor, radius: Tensor, pad: float, max_speed: Tensor, mask: Tensor,
+                moving: Tensor, from_goal: bool, neighbor_dist: float, max_neighbors: int, time_horizon: float,
+                dt: float) -> Tensor:
+    """`_orca_kernel` on CPU tensors (floats cast to ``pos``'s dtype, the constants and ``pad`` in it) -> the
+    velocities (B, H, 2) of the agents of ``moving`` (B, H)."""
     dtype = pos.dtype
-    p, v, g, rad, vmax = (t.detach().to(dtype).contiguous().numpy() for t in (pos, vel, goal, radius, max_speed))
+    p, v, pr, rad, vmax = (t.detach().to(dtype).contiguous().numpy() for t in (pos, vel, pref, radius, max_speed))
     c = _constants(p.dtype, time_horizon, dt, neighbor_dist)
     out = torch.empty(moving.shape + (2,), dtype=dtype)
-    _orca_kernel(p, v, g, rad, c.dtype.type(pad), vmax, mask.detach().contiguous().numpy(),
-                 moving.detach().contiguous().numpy(), True, int(max_neighbors), c, out.numpy())
+    _orca_kernel(p, v, pr, rad, c.dtype.type(pad), vmax, mask.detach().contiguous().numpy(),
+                 moving.detach().contiguous().numpy(), from_goal, int(max_neighbors), c, out.numpy())
     return out

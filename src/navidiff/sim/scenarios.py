@@ -290,7 +290,8 @@ def redraw_goals(
     robot_goal: Tensor | None = None,
     fused: bool | None = None,
 ) -> Tensor:
-    """New goals for the humans flagged in ``which``; returns (B, N, 2), the input is not modified.
+    """New goals for the humans flagged in ``which``; returns (B, N, 2) in ``goal``'s dtype, a copy of ``goal`` in
+    which only those rows may differ (the input is not modified).
 
     A new goal is a fresh circle-crossing point R (cos a, sin a) + U(-noise, noise)^2 at a new
     uniform angle (CrowdNav_DSRNN's ``update_human_goal``); for ``square_crossing`` it is a fresh

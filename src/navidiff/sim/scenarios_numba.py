@@ -28,12 +28,17 @@ try:  # numba is a dependency; without it `redraw_goals` keeps the torch path
 except ImportError:  # pragma: no cover - exercised only where numba is missing
     numba = None
 
-__all__ = ["available", "redraw_goals_fused", "sample_scene_fused", "use_fused"]
+__all__ = ["as_numpy", "available", "redraw_goals_fused", "sample_scene_fused", "use_fused"]
 
 
 def available() -> bool:
     """Whether the fused kernels can run here (numba importable)."""
     return numba is not None
+
+
+def as_numpy(x: Tensor) -> np.ndarray:
+    """A CPU tensor's values as a contiguous NumPy array (no copy when already contiguous), for the kernels."""
+    return x.detach().contiguous().numpy()
 
 
 def use_fused(fused: bool | None, device: torch.device, what: str) -> bool:
@@ -139,11 +144,10 @@ def redraw_goals_fused(key: Tensor, step: Tensor, cfg, pos: Tensor, goal: Tensor
     robot = [p for p in (robot_pos, robot_goal) if p is not None]
     b = pos.shape[0]
     rob = torch.stack(robot, 1).double() if robot else pos.new_zeros(b, 0, 2, dtype=torch.float64)
-    arr = lambda x: x.detach().contiguous().numpy()  # noqa: E731
     new = _redraw_kernel(
-        arr(key), arr(step.to(torch.int64)), arr(pos), arr(goal), arr(radius), arr(mask), arr(is_static), arr(which),
-        rob.numpy(), bool(robot), cfg.scenario == "square_crossing", float(cfg.circle_radius),
-        float(cfg.start_noise), float(cfg.square_width), float(cfg.placement_clearance), float(cfg.robot.radius),
+        *map(as_numpy, (key, step.to(torch.int64), pos, goal, radius, mask, is_static, which)), rob.numpy(),
+        bool(robot), cfg.scenario == "square_crossing", float(cfg.circle_radius), float(cfg.start_noise),
+        float(cfg.square_width), float(cfg.placement_clearance), float(cfg.robot.radius),
         int(cfg.max_placement_rounds), int(candidates), int(TAG["goal"]), pos.dtype == torch.float64)
     return torch.from_numpy(new)
 

@@ -20,7 +20,7 @@ import torch
 from torch import Tensor
 
 from navidiff.sim.rng import TAG, njit
-from navidiff.sim.scenarios_numba import available, numba  # numba or None, and whether the kernels can run
+from navidiff.sim.scenarios_numba import as_numpy, available, numba  # numba or None; CPU tensors as arrays
 
 __all__ = ["available", "goal_flags_fused", "swept_distance_fused"]
 
@@ -83,16 +83,12 @@ if numba is not None:
         return which, new_timer, count
 
 
-def _np(x: Tensor) -> np.ndarray:
-    return x.detach().contiguous().numpy()
-
-
 def swept_distance_fused(robot_pos: Tensor, robot_vel: Tensor, robot_radius: Tensor, pos: Tensor, vel: Tensor,
                          radius: Tensor, mask: Tensor, dt: float) -> Tensor:
     """`collision.swept_distance` on CPU tensors in one pass -> (B,) in ``pos``'s dtype (+inf without agents)."""
     kind = np.float32 if pos.dtype == torch.float32 else np.float64
-    out = _swept_kernel(_np(robot_pos), _np(robot_vel), _np(robot_radius), _np(pos), _np(vel), _np(radius),
-                        _np(mask), kind(dt), kind(torch.finfo(pos.dtype).tiny), kind(0.0), kind(math.inf))
+    out = _swept_kernel(*map(as_numpy, (robot_pos, robot_vel, robot_radius, pos, vel, radius, mask)),
+                        kind(dt), kind(torch.finfo(pos.dtype).tiny), kind(0.0), kind(math.inf))
     return torch.from_numpy(out)
 
 
@@ -107,7 +103,7 @@ def goal_flags_fused(key: Tensor, step: Tensor, pos: Tensor, goal: Tensor, radiu
     # floats compared with tensors of the state's dtype, i.e. rounded to that dtype
     tick_at = kind(cfg.goal_change_interval - 0.5 * dt)
     which, new_timer, count = _goal_flags_kernel(
-        _np(key), _np(step.to(torch.int64)), _np(pos), _np(goal), _np(radius), _np(mask), _np(is_static),
-        _np(timer), kind(cfg.end_goal_change_prob), use_end, tick_at, kind(cfg.goal_change_prob), use_periodic,
+        *map(as_numpy, (key, step.to(torch.int64), pos, goal, radius, mask, is_static, timer)),
+        kind(cfg.end_goal_change_prob), use_end, tick_at, kind(cfg.goal_change_prob), use_periodic,
         int(TAG["goal_coin"]), pos.dtype == torch.float64, kind(0.0))
     return torch.from_numpy(which), torch.from_numpy(new_timer), int(count)
