@@ -26,7 +26,7 @@ from navidiff.sim.rewards import reward_preset
 from navidiff.train import demonstrations as demos
 from navidiff.train.checkpoint import checkpoint_digest, load_checkpoint
 from navidiff.train.pipeline import run_training
-from navidiff.train.value import make_value_learner
+from navidiff.train.value import EpisodeBuffer, make_value_learner
 
 torch.set_num_threads(1)
 DT, GAMMA_BAR = 0.25, 0.9 ** 0.25  # gamma^(dt v_pref) with v_pref 1
@@ -222,9 +222,27 @@ def test_imitation_reduces_the_value_loss(tmp_path) -> None:
     assert len(losses) == 20 and after < 0.5 * before and losses[-1] < losses[0]
 
 
-def test_one_value_learning_iteration_moves_every_parameter(tmp_path) -> None:
+def test_episode_buffer_keeps_the_step_targets_or_gives_the_returns() -> None:
+    """Env 0 ends after 3 steps (rewards 0, -0.1, 1), env 1 is not kept; discount 0.5 -> returns
+    0 + 0.5 (-0.1 + 0.5 * 1) = 0.2, -0.1 + 0.5 = 0.4, 1 (hand-computed)."""
+    like = TensorDict({keys.ROBOT_RC: torch.zeros(2, 1), keys.VALUE_TARGET: torch.zeros(2, 1)}, batch_size=[2])
+    buf = EpisodeBuffer(like, 4)
+    for t, r in enumerate(([0.0, 5.0], [-0.1, 5.0], [1.0, 5.0])):
+        rows = TensorDict({keys.ROBOT_RC: torch.tensor([[float(t)], [9.0]]),
+                           keys.VALUE_TARGET: torch.tensor([[10.0 + t], [9.0]])}, batch_size=[2])
+        buf.write(torch.tensor([t, t]), rows, torch.tensor(r))
+    length, keep = torch.tensor([3, 3]), torch.tensor([True, False])
+    td = buf.finish(length, keep)  # rl_target=td: the targets stored at step time
+    assert td[keys.VALUE_TARGET].flatten().tolist() == [10.0, 11.0, 12.0]
+    mc = buf.finish(length, keep, torch.tensor([0.5, 0.5]))
+    assert mc[keys.ROBOT_RC].flatten().tolist() == [0.0, 1.0, 2.0]
+    torch.testing.assert_close(mc[keys.VALUE_TARGET].flatten(), torch.tensor([0.2, 0.4, 1.0]))
+
+
+@pytest.mark.parametrize("target", ["td", "mc"])
+def test_one_value_learning_iteration_moves_every_parameter(tmp_path, target: str) -> None:
     cfg = make_env_config([*TINY, f"run_dir={tmp_path}", "algo.epsilon_start=1.0", "algo.num_envs=8",
-                           "algo.train_episodes=8"])
+                           "algo.train_episodes=8", f"algo.rl_target={target}"])
     learner = make_value_learner(cfg)
     before = {k: p.detach().clone() for k, p in learner.net.named_parameters()}
     target = {k: p.detach().clone() for k, p in learner.target.named_parameters()}
@@ -271,6 +289,7 @@ def _td(robot, agents, mask, static):
     ("algo.rl_learning_rate=0", "algo.rl_learning_rate=0", "> 0"),
     ("algo.value_hidden=[0]", "algo.value_hidden=[0]", "integers >= 1"),
     ("algo.bootstrap_terminal=1", "algo.bootstrap_terminal=1", "true or false"),
+    ("algo.rl_target=q", "algo.rl_target='q'", "td (CrowdNav), mc"),
     ("env.robot.max_angular_speed=1.0", "env.robot.max_angular_speed=1.0", ">= that"),
 ])
 def test_bad_values_fail_at_start_up(tmp_path, override: str, field: str, allowed: str) -> None:

@@ -4,7 +4,8 @@
   ``sum_t gamma^(max(t - i, 0) dt v_pref) r_t`` over ``t >= i`` (`mc_returns`).
 * Deep V-learning: ``V(s_t)`` regresses on ``r_t + gamma^(dt v_pref) V_target(s_{t+1})``, ``r_t`` alone
   when ``s_{t+1}`` is terminal (`td_targets`); targets are computed when the transition is stored, as
-  CrowdNav's explorer does, and stay in the memory.
+  CrowdNav's explorer does, and stay in the memory. ``rl_target=mc`` (a navidiff option) stores the
+  episode's discounted return instead (`mc_returns`, as the imitation targets).
 * `ValueMemory`: CrowdNav's ``ReplayMemory`` (capacity, oldest overwritten first) of
   (observation, ``value_target``) pairs, shared by both phases.
 * `fit_epochs` (IL: passes over the whole memory) and `fit_batches` (RL: random batches): MSE loss,
@@ -177,6 +178,8 @@ def check_value_algo(algo: DictConfig) -> None:
     v = algo.get("il_safety_space")
     if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
         raise ValueError(f"algo.il_safety_space={v!r}: must be a number >= 0 (m)")
+    if algo.get("rl_target") not in ("td", "mc"):
+        raise ValueError(f"algo.rl_target={algo.get('rl_target')!r}: allowed: td (CrowdNav), mc")
     if not isinstance(algo.get("bootstrap_terminal"), bool):
         raise ValueError(f"algo.bootstrap_terminal={algo.get('bootstrap_terminal')!r}: must be true or false")
     hidden = algo.get("value_hidden")

@@ -9,7 +9,7 @@
    with the epsilon-greedy one-step-lookahead policy (all B x 81 candidates in one forward of V) until
    ``sample_episodes x num_envs`` episodes have ended, stores the transitions of the episodes that ended
    in success or collision with targets ``r + gamma^(dt v_pref) V_target(s')`` (``r`` at the terminal
-   step), and runs ``train_batches`` SGD batches (``rl_learning_rate``) per ``sample_episodes`` episodes;
+   step; ``rl_target=mc``: the episode's discounted return, as in imitation), and runs ``train_batches`` SGD batches (``rl_learning_rate``) per ``sample_episodes`` episodes;
    the target network is refreshed every ``target_update_interval`` episodes, epsilon decays linearly
    with the episode count.
 
@@ -39,7 +39,7 @@ from navidiff.envs.transforms import robot_centric
 from navidiff.models.value import ValuePolicy, make_value_network, make_value_policy
 from navidiff.objectives.value import (
     OBS_KEYS, ValueMemory, check_value_algo, check_value_env, epsilon_at, epsilon_greedy, fit_batches, fit_epochs,
-    td_targets,
+    mc_returns, td_targets,
 )
 from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, report_resume
 from navidiff.train.demonstrations import load_or_make_demonstrations
@@ -64,22 +64,32 @@ def iterations(algo: DictConfig) -> int:
 
 
 class EpisodeBuffer:
-    """The running episode of each of B envs: (B, T_max) rows of observation and value target.
+    """The running episode of each of B envs: (B, T_max) rows of observation and value target, and rewards.
 
-    `write` stores step t's row of every env at its own step index; `finish` returns the rows of the
-    envs whose episode ended with a kept outcome (success, collision), in episode then time order.
+    `write` stores step t's row and reward of every env at its own step index; `finish` returns the rows of
+    the envs whose episode ended with a kept outcome (success, collision), in episode then time order, their
+    targets replaced by the episode's discounted returns when given the per-step ``discount`` (``rl_target=mc``).
     """
 
     def __init__(self, like: TensorDict, max_steps: int) -> None:
         b = like.shape[0]
         self.rows = like.unsqueeze(1).expand(b, max_steps).clone().zero_()
+        self.reward = torch.zeros(b, max_steps, dtype=like.get(keys.VALUE_TARGET).dtype, device=like.device)
 
-    def write(self, step: torch.Tensor, rows: TensorDict) -> None:
-        self.rows[torch.arange(rows.shape[0], device=step.device), step] = rows
+    def write(self, step: torch.Tensor, rows: TensorDict, reward: torch.Tensor) -> None:
+        env = torch.arange(rows.shape[0], device=step.device)
+        self.rows[env, step] = rows
+        self.reward[env, step] = reward
 
-    def finish(self, length: torch.Tensor, keep: torch.Tensor) -> TensorDict:
+    def finish(self, length: torch.Tensor, keep: torch.Tensor, discount: torch.Tensor | None = None) -> TensorDict:
+        """length (B,) steps of each ended episode, keep (B,) bool, discount (B,) or None -> the kept rows (n,)."""
         valid = (torch.arange(self.rows.shape[1], device=length.device) < length.unsqueeze(1)) & keep.unsqueeze(1)
-        return self.rows[valid]
+        if discount is None:
+            return self.rows[valid]
+        rows = self.rows[keep]  # (k, T): only the kept episodes' returns are computed
+        returns = mc_returns(self.reward[keep], valid[keep], discount[keep])
+        rows.set(keys.VALUE_TARGET, returns.unsqueeze(-1))
+        return rows[valid[keep]]
 
 
 def _observe(td: TensorDict, use_heading: bool) -> TensorDict:
@@ -255,7 +265,8 @@ def run_value(cfg: DictConfig) -> dict[str, Any]:
 
 @torch.no_grad()
 def _env_step(learner: ValueLearner, epsilon: float) -> tuple[TensorDict, dict[str, Any]]:
-    """One epsilon-greedy step of every env: TD targets stored per step, finished kept episodes into the memory."""
+    """One epsilon-greedy step of every env: TD targets (or rewards, ``rl_target=mc``) stored per step, finished
+    kept episodes into the memory."""
     td, env = learner.td, learner.env
     obs = (td[keys.ROBOT_STATE], td[keys.AGENTS], td[keys.AGENT_MASK], td[keys.AGENT_IS_STATIC])
     commands, values = learner.policy.module.action_values(*obs)  # (B, A, 2), (B, A): one forward of V
@@ -266,17 +277,22 @@ def _env_step(learner: ValueLearner, epsilon: float) -> tuple[TensorDict, dict[s
     out, td_next = env.step_and_maybe_reset(td)
     nxt = out[keys.NEXT]
     b = step.shape[0]
-    next_value = learner.target(*(_observe(nxt, learner.use_heading).get(k) for k in OBS_KEYS)).reshape(b)
     discount = float(learner.cfg.algo.gamma) ** (env.cfg.time_step * td[keys.ROBOT_STATE][:, 7])
-    y = td_targets(nxt[keys.REWARD].reshape(b), nxt[keys.TERMINATED].reshape(b), discount, next_value)
+    reward = nxt[keys.REWARD].reshape(b)
+    mc = learner.cfg.algo.rl_target == "mc"
+    if mc:  # the episode's return replaces it in `EpisodeBuffer.finish`
+        y = reward
+    else:
+        next_value = learner.target(*(_observe(nxt, learner.use_heading).get(k) for k in OBS_KEYS)).reshape(b)
+        y = td_targets(reward, nxt[keys.TERMINATED].reshape(b), discount, next_value)
     rows.set(keys.VALUE_TARGET, y.unsqueeze(-1))
-    learner.episodes.write(step, rows)
+    learner.episodes.write(step, rows, reward)
     done = nxt[keys.DONE].reshape(b)
     event = nxt[keys.EVENT]
     stats = {"ended": int(done.sum()), "stored": 0, "events": torch.bincount(event[done], minlength=4)[:4].cpu()}
     if stats["ended"]:
         keep = done & ((event == keys.EVENT_SUCCESS) | (event == keys.EVENT_COLLISION))
-        finished = learner.episodes.finish(nxt[keys.STEP_COUNT], keep)
+        finished = learner.episodes.finish(nxt[keys.STEP_COUNT], keep, discount if mc else None)
         learner.memory.extend(finished)
         stats["stored"] = finished.shape[0]
     return td_next, stats
