@@ -335,10 +335,65 @@ def test_initialisation_drives_towards_goal_at_v_max(v_max: float) -> None:
     "field, value",
     [
         ("feat_dim", 0), ("hidden", -3), ("time_step", 0.0), ("barrier_length", -0.1),
-        ("force_scale", float("nan")), ("r0", -1.0),
+        ("force_scale", float("nan")), ("r0", -1.0), ("side_force", -1.0), ("side_length", 0.0),
+        ("side_radius", float("inf")),
     ],
 )
 def test_bad_constructor_values_name_the_field(field: str, value: float) -> None:
     kw = {"feat_dim": 4, field: value}
     with pytest.raises(ValueError, match=rf"{field}={value}"):
         PortHamiltonianLayer(**kw)
+
+
+def _side_inputs(seed: int) -> dict[str, Tensor]:
+    """`_inputs` with agents spread within U_side's 3 m gate and a passing side of -1, 0 or +1 per sample."""
+    x = _inputs(seed=seed)
+    x["q"] = torch.where(_bcast(x["mask"], x["q"]), 0.6 * x["q"], x["q"])
+    x["passing_side"] = torch.tensor([1.0, -1.0, 0.0, 1.0, -1.0, 1.0, -1.0, 1.0], dtype=torch.float64)
+    return x
+
+
+@pytest.mark.parametrize("seed", [0, 5])
+def test_passing_side_potential_closed_form_equals_autograd(seed: int) -> None:
+    """With U_side on, the fast path (closed-form dH/dx) equals the autograd reference: outputs and gradients."""
+    layer, x = _layer(seed=seed, side_force=2.0), _side_inputs(seed)
+    x["feat"].requires_grad_()
+    results = {}
+    for fast in (True, False):
+        layer.fast = fast
+        layer.zero_grad()
+        x["feat"].grad = None
+        out = layer(**x)
+        (out["action"].sum() + out["energy"].sum() + out["force"].pow(2).sum()).backward()
+        results[fast] = (out, {n: prm.grad.clone() for n, prm in layer.named_parameters()}, x["feat"].grad.clone())
+    (fo, fg, ff), (ro, rg, rf) = results[True], results[False]
+    for k in ("action", "force", "energy"):
+        torch.testing.assert_close(fo[k], ro[k], rtol=1e-12, atol=1e-12)
+    for n in rg:
+        torch.testing.assert_close(fg[n], rg[n], rtol=1e-10, atol=1e-12, msg=n)
+    torch.testing.assert_close(ff, rf, rtol=1e-10, atol=1e-12)
+    side = layer.side_terms(x["q"], x["p"], x["mask"], x["goal"], x["passing_side"])
+    assert side["side_w"][:, 1:].max() > 0.5 and side["side_w"][2].abs().max() == 0  # gated in; side 0: none
+    off = layer(**{k: v for k, v in x.items() if k != "passing_side"})  # no side given: U_side absent
+    assert not torch.allclose(off["force"], fo["force"])
+    torch.testing.assert_close(off["force"][2], fo["force"][2], rtol=1e-12, atol=1e-12)
+
+
+def test_passing_side_force_by_hand() -> None:
+    """Robot at rest at the origin, goal (4, 0), one human 1 m straight ahead (lateral offset c = 0):
+    gate = sigmoid(1 / 0.1) sigmoid((3 - 1) / 0.1), the human's side weight w_s = 2 gate, and
+    -dU_side/dq_0 = -sigma w_s sigmoid(0) n with n = (0, 1) the left normal of the heading (1, 0):
+    passing on the right (sigma = +1) pushes the robot to -y (its right), on the left to +y."""
+    layer = _layer(randomize=False, side_force=2.0)
+    q = torch.tensor([[[0.0, 0.0], [1.0, 0.0]]], dtype=torch.float64).repeat(3, 1, 1)
+    kw = {"q": q, "p": torch.zeros_like(q), "radius": torch.full((3, 2), 0.3, dtype=torch.float64),
+          "mask": torch.ones(3, 2, dtype=torch.bool), "feat": torch.zeros(3, 2, D, dtype=torch.float64),
+          "goal": torch.tensor([[4.0, 0.0]] * 3, dtype=torch.float64), "v_max": torch.ones(3, dtype=torch.float64),
+          "social_distance": torch.zeros(3, dtype=torch.float64)}
+    side = torch.tensor([1.0, -1.0, 0.0], dtype=torch.float64)
+    with_side = layer(**kw, passing_side=side)["force"]
+    without = layer(**kw, passing_side=torch.zeros(3, dtype=torch.float64))["force"]
+    gate = torch.sigmoid(torch.tensor(10.0, dtype=torch.float64)) * torch.sigmoid(torch.tensor(20.0, dtype=torch.float64))
+    expected = -side.unsqueeze(-1) * 2.0 * gate * 0.5 * torch.tensor([0.0, 1.0], dtype=torch.float64)
+    torch.testing.assert_close(with_side - without, expected, rtol=1e-6, atol=1e-9)  # smooth_norm's eps: ~5e-8
+    assert with_side[0, 1] < 0 < with_side[1, 1]

@@ -81,3 +81,23 @@ def test_sac_q_networks_read_the_preference_only_when_asked():
     with pytest.raises(ValueError, match="algo.q_reads_preference=1: must be true or false"):
         cfg.algo.q_reads_preference = 1
         make_qvalue(cfg, env)
+
+
+def test_passing_side_moves_the_ph_action_only_with_side_force():
+    """`model.ph.side_force` > 0: the passing side alone changes ph_action (U_side); at 0 (the default) it does
+    not; and a scene whose agents are all static obstacles gets no side force."""
+    for force in (0.0, 2.0):
+        _, env, actor, _ = _setup("navidiff", f"model.ph.side_force={force}", "model.ph.side_radius=20.0")
+        td = env.reset()
+        left, right = _with_preference(td, [0.25, -1.0, 1.0]), _with_preference(td, [0.25, 1.0, 1.0])
+        a, b = (_deterministic(actor, t)[keys.PH_ACTION] for t in (left, right))
+        moved = (a - b).abs().amax(-1)
+        if force == 0:
+            assert torch.equal(a, b)
+        else:
+            assert (moved > 1e-3).float().mean() > 0.5  # samples with a human ahead within the gate
+            static = (keys.HIST, keys.AGENT_IS_STATIC)  # the window the actor reads
+            left[static] = torch.ones_like(left[static])
+            right[static] = torch.ones_like(right[static])
+            a, b = (_deterministic(actor, t)[keys.PH_ACTION] for t in (left, right))
+            torch.testing.assert_close(a, b, rtol=0, atol=1e-6)

@@ -8,3 +8,6 @@ force_scale: 10.0  # range of the softplus-scaled goal gain k_g and barrier weig
 r0: 0.0  # drag of the open-loop double integrator (CrowdNav holonomic robots: none)
 debug: false  # true also writes ph_R, ph_J, ph_grad_H (4M x 4M per step: tests and logging only)
 fast: true  # robot-row pair terms + closed-form dH/dx (same numbers as autograd to float rounding, ~9x cheaper at B = 800); false: the autograd reference
+side_force: 0.0  # m/s^2, strength k_side of the passing-side potential U_side = sum_n k_side |sigma| gate_n l_s softplus(-sigma c_n / l_s) (c_n: lateral offset of human n from the heading); 0 = none (the default, as before 2026-12-21; docs/models.md § Passing side)
+side_length: 0.3  # m, length scale l_s of U_side's softplus
+side_radius: 3.0  # m, centre distance within which a human ahead enters U_side's gate

@@ -322,6 +322,9 @@ def make_port_hamiltonian(
     r0: float = 0.0,
     debug: bool = False,
     fast: bool = True,
+    side_force: float = 0.0,
+    side_length: float = 0.3,
+    side_radius: float = 3.0,
 ) -> TensorDictModule:
     """`PortHamiltonianStage` as a TensorDictModule (``model/ph=port_hamiltonian``).
 
@@ -332,7 +335,8 @@ def make_port_hamiltonian(
     if kinematics != "holonomic":
         raise ValueError(f"model.ph=port_hamiltonian needs env.robot.kinematics='holonomic' (its command is a "
                          f"velocity v + T u), got {kinematics!r}; use model/ph=none for unicycle robots")
-    layer = PortHamiltonianLayer(feat_dim, hidden, time_step, barrier_length, force_scale, r0, debug, fast)
+    layer = PortHamiltonianLayer(feat_dim, hidden, time_step, barrier_length, force_scale, r0, debug, fast,
+                                 side_force, side_length, side_radius)
     obs = encoder_in_keys(history)
     out = [keys.PH_ACTION, keys.PH_FORCE, keys.PH_ENERGY] + ([keys.PH_R, keys.PH_J, keys.PH_GRAD_H] if debug else [])
     return TensorDictModule(PortHamiltonianStage(layer, history), in_keys=[*obs, keys.AGENT_FEAT, keys.PREFERENCE],

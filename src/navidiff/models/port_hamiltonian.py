@@ -70,6 +70,9 @@ class PHContext(NamedTuple):
     delta: Tensor  # (B,) preferred social distance
     goal: Tensor  # (B, 2)
     h0: Tensor  # (B, d) robot feature, input of U_res
+    side_w: Tensor | None = None  # (B, M) passing-side weights k_side |sigma| gate_n >= 0 (None: no U_side)
+    side_dir: Tensor | None = None  # (B, 2) unit heading of the side term (input velocity, else goal direction)
+    sigma: Tensor | None = None  # (B,) requested passing side: +1 right (humans on the left), -1 left, 0 none
 
 
 class RobotRow(NamedTuple):
@@ -138,6 +141,9 @@ class PortHamiltonianLayer(nn.Module):
         r0: float = 0.0,
         debug: bool = False,
         fast: bool = True,
+        side_force: float = 0.0,
+        side_length: float = 0.3,
+        side_radius: float = 3.0,
     ) -> None:
         super().__init__()
         for name, value in (("feat_dim", feat_dim), ("hidden", hidden)):
@@ -149,6 +155,13 @@ class PortHamiltonianLayer(nn.Module):
                 raise ValueError(f"PortHamiltonianLayer.{name}={value!r}: must be a finite number > 0")
         if not (math.isfinite(r0) and r0 >= 0):
             raise ValueError(f"PortHamiltonianLayer.r0={r0!r}: must be a finite number >= 0 (open-loop drag)")
+        if not (math.isfinite(side_force) and side_force >= 0):
+            raise ValueError(f"PortHamiltonianLayer.side_force={side_force!r}: must be a finite number >= 0 (m/s^2; "
+                             "0 = no passing-side potential)")
+        for name, value in (("side_length", side_length), ("side_radius", side_radius)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"PortHamiltonianLayer.{name}={value!r}: must be a finite number > 0 (m)")
+        self.side_force, self.side_length, self.side_radius = float(side_force), float(side_length), float(side_radius)
         self.feat_dim, self.hidden = int(feat_dim), int(hidden)
         self.time_step, self.barrier_length = float(time_step), float(barrier_length)
         self.force_scale, self.r0, self.debug = float(force_scale), float(r0), bool(debug)
@@ -231,7 +244,12 @@ class PortHamiltonianLayer(nn.Module):
         gap = smooth_norm(q - q[:, :1]) - ctx.rho[:, :1] - ctx.rho - ctx.delta.unsqueeze(-1)
         u_soc = (ctx.w * ell * F.softplus(-gap / ell)).sum(-1)
         u_res = F.softplus(self.res_net(torch.cat([ctx.h0, e_goal], dim=-1)).squeeze(-1))
-        return kinetic + u_goal + u_soc + u_res
+        energy = kinetic + u_goal + u_soc + u_res
+        if ctx.side_w is not None:
+            lateral = _cross(ctx.side_dir.unsqueeze(1), q - q[:, :1])  # (B, M): > 0 = agent on the left
+            ell_s = self.side_length
+            energy = energy + (ctx.side_w * ell_s * F.softplus(-ctx.sigma.unsqueeze(-1) * lateral / ell_s)).sum(-1)
+        return energy
 
     def energy_and_grad(self, q: Tensor, p: Tensor, ctx: PHContext) -> tuple[Tensor, Tensor]:
         """q, p (B, M, 2) -> H (B,), dH/dx (B, M, 4) ordered [dq, dp], context fixed.
@@ -319,6 +337,13 @@ class PortHamiltonianLayer(nn.Module):
         gap = dist - ctx.rho[:, :1] - ctx.rho - ctx.delta.unsqueeze(-1)
         u_soc = (ctx.w * ell * F.softplus(-gap / ell)).sum(-1)
         push = (ctx.w * torch.sigmoid(-gap / ell) / dist).unsqueeze(-1) * rel  # (B, M, 2) = -dU_soc/dq_n
+        energy = kinetic + u_goal + u_soc
+        if ctx.side_w is not None:  # U_side = sum_n side_w_n l_s softplus(-sigma c_n / l_s), c_n = h x (q_n - q_0)
+            ell_s, sigma = self.side_length, ctx.sigma.unsqueeze(-1)
+            lateral = _cross(ctx.side_dir.unsqueeze(1), rel)
+            energy = energy + (ctx.side_w * ell_s * F.softplus(-sigma * lateral / ell_s)).sum(-1)
+            normal = torch.stack([-ctx.side_dir[:, 1], ctx.side_dir[:, 0]], dim=-1).unsqueeze(1)  # dc_n/dq_n
+            push = push + (sigma * ctx.side_w * torch.sigmoid(-sigma * lateral / ell_s)).unsqueeze(-1) * normal
         r, dr = mlp_input_grad(self.res_net, torch.cat([ctx.h0, e_goal], dim=-1))
         u_res = F.softplus(r.squeeze(-1))
         g_res = torch.sigmoid(r) * dr[:, -2:]
@@ -326,7 +351,7 @@ class PortHamiltonianLayer(nn.Module):
         g_q = torch.cat([g_q0.unsqueeze(1), -push[:, 1:]], dim=1)
         g_p = ctx.mu.unsqueeze(-1) * p
         grad = torch.where(keep, torch.cat([g_q, g_p], dim=-1), torch.zeros_like(torch.cat([g_q, g_p], dim=-1)))
-        return kinetic + u_goal + u_soc + u_res, grad
+        return energy + u_res, grad
 
     def robot_force(self, grad_h: Tensor, ctx: PHContext, row: RobotRow) -> Tensor:
         """The robot's p-rows of (J - R) dH/dx (B, 2) from its pair rows: -dH/dq_0 + sum_j A_0j dH/dp_j
@@ -334,6 +359,33 @@ class PortHamiltonianLayer(nn.Module):
         g_q0, g_p = grad_h[:, 0, :2], grad_h[..., 2:]
         damped = (ctx.d[:, 0] + row.s.sum(-1)).unsqueeze(-1) * g_p[:, 0] - (row.s.unsqueeze(-1) * g_p).sum(1)
         return -g_q0 + (row.A.unsqueeze(-1) * g_p).sum(1) - ctx.lambda_p * damped
+
+    def side_terms(self, q: Tensor, p: Tensor, side_mask: Tensor, goal: Tensor,
+                   passing_side: Tensor | None) -> dict[str, Tensor]:
+        """The PHContext fields of U_side (empty when ``side_force`` is 0 or no side is given), fixed w.r.t. x.
+
+        Heading h = the unit of ``p_0 + 0.1 e_g`` (the input velocity; the goal direction e_g when still);
+        gate_n = sigmoid(h . dq_n / 0.1) sigmoid((side_radius - |dq_n|) / 0.1) for the agents of ``side_mask``
+        (dq_n = q_n - q_0, robot row excluded): agents ahead and within ``side_radius``;
+        side_w = side_force |sigma| gate.
+        """
+        if self.side_force == 0 or passing_side is None:
+            return {}
+        if tuple(passing_side.shape) != (q.shape[0],):
+            raise ValueError(f"PortHamiltonianLayer: passing_side must have shape {(q.shape[0],)}, "
+                             f"got {tuple(passing_side.shape)}")
+        q = torch.where(side_mask.unsqueeze(-1), q, torch.zeros_like(q)).detach()
+        to_goal = goal - q[:, 0]
+        e_g = to_goal / smooth_norm(to_goal).unsqueeze(-1)
+        heading = p[:, 0].detach() + 0.1 * e_g
+        heading = heading / smooth_norm(heading).unsqueeze(-1)
+        rel = q - q[:, :1]
+        ahead = (rel * heading.unsqueeze(1)).sum(-1)
+        gate = torch.sigmoid(ahead / 0.1) * torch.sigmoid((self.side_radius - smooth_norm(rel)) / 0.1)
+        agents = side_mask.bool().clone()
+        agents[:, 0] = False
+        side_w = self.side_force * passing_side.abs().unsqueeze(-1) * gate * agents.to(q.dtype)
+        return {"side_w": side_w, "side_dir": heading, "sigma": passing_side.to(q.dtype)}
 
     def forward(
         self,
@@ -345,15 +397,23 @@ class PortHamiltonianLayer(nn.Module):
         goal: Tensor,
         v_max: Tensor,
         social_distance: Tensor,
+        passing_side: Tensor | None = None,
+        side_mask: Tensor | None = None,
     ) -> dict[str, Tensor]:
-        """See the class docstring for shapes; returns the dict of action, force, energy (+ debug)."""
+        """See the class docstring for shapes; returns the dict of action, force, energy (+ debug).
+
+        ``passing_side`` (B,) and ``side_mask`` (B, M) (the agents the side applies to; default ``mask``)
+        feed U_side when ``side_force`` > 0; otherwise they are ignored.
+        """
         _check_shapes(q, p, radius, mask, feat, goal, v_max, social_distance, self.feat_dim)
+        side = self.side_terms(q, p, mask if side_mask is None else side_mask, goal, passing_side)
         if self.fast and not self.debug:
             ctx, row = self.robot_row_context(q, radius, mask, feat, goal, social_distance)
+            ctx = ctx._replace(**side)
             energy, grad_h = self.closed_form_grad(q, p, ctx)
             force = self.robot_force(grad_h, ctx, row) + self.r0 * p[:, 0]
             return {"action": clip_norm(p[:, 0] + self.time_step * force, v_max), "force": force, "energy": energy}
-        ctx = self.context(q, radius, mask, feat, goal, social_distance)
+        ctx = self.context(q, radius, mask, feat, goal, social_distance)._replace(**side)
         energy, grad_h = self.energy_and_grad(q, p, ctx)
         force = self.flow(grad_h, ctx)[:, 0, 2:] + self.r0 * p[:, 0]
         out = {"action": clip_norm(p[:, 0] + self.time_step * force, v_max), "force": force, "energy": energy}
@@ -361,6 +421,11 @@ class PortHamiltonianLayer(nn.Module):
             out["R"], out["J"] = self.matrices(ctx)
             out["grad_H"] = grad_h
         return out
+
+
+def _cross(a: Tensor, b: Tensor) -> Tensor:
+    """2-D cross product a x b = a_x b_y - a_y b_x over the last dim."""
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
 def _check_shapes(

@@ -42,8 +42,10 @@ class PortHamiltonianStage(nn.Module):
 
     The physical state is the newest frame: robot q_0 = 0, p_0 = its robot-centric velocity, goal
     ``(dg, 0)``; agent n: q_n, p_n = its relative position and velocity (static obstacles have p = 0),
-    radii from the observation. ``v_max = speed_fraction * v_pref`` and the barrier's preferred social
-    distance is the preference's ``social_distance``. Leading batch dims beyond one are flattened.
+    radii from the observation. ``v_max = speed_fraction * v_pref``, the barrier's preferred social
+    distance is the preference's ``social_distance``, and its ``passing_side`` drives the layer's U_side
+    (humans only, static obstacles excluded; active when the layer's ``side_force`` > 0). Leading batch
+    dims beyond one are flattened.
     """
 
     def __init__(self, layer: PortHamiltonianLayer, history: int) -> None:
@@ -55,10 +57,12 @@ class PortHamiltonianStage(nn.Module):
         robot = last_frame(robot, self.history, 1)
         agents = last_frame(agents, self.history, 2)
         mask = last_frame(mask, self.history, 1)
+        is_static = last_frame(is_static, self.history, 1)
         lead = robot.shape[:-1]
         robot, agents = robot.reshape(-1, robot.shape[-1]), agents.reshape(-1, *agents.shape[-2:])
         mask, feat = mask.reshape(-1, mask.shape[-1]).bool(), agent_feat.reshape(-1, *agent_feat.shape[-2:])
         preference = preference.reshape(-1, preference.shape[-1])
+        is_static = is_static.reshape(-1, is_static.shape[-1]).bool()
         b = robot.shape[0]
         zero = robot.new_zeros(b, 1, 2)
         q = torch.cat([zero, agents[:, :, 0:2]], dim=1)
@@ -67,7 +71,8 @@ class PortHamiltonianStage(nn.Module):
         full_mask = torch.cat([torch.ones(b, 1, dtype=torch.bool, device=mask.device), mask], dim=1)
         goal = torch.stack([robot[:, 0], torch.zeros_like(robot[:, 0])], dim=-1)
         v_max = robot[:, 1] * preference[:, 2]
-        out = self.layer(q, p, radius, full_mask, feat, goal, v_max, preference[:, 0])
+        movers = torch.cat([full_mask[:, :1], mask & ~is_static], dim=1)  # the passing side applies to humans
+        out = self.layer(q, p, radius, full_mask, feat, goal, v_max, preference[:, 0], preference[:, 1], movers)
         res = [out["action"].reshape(*lead, 2), out["force"].reshape(*lead, 2), out["energy"].reshape(lead)]
         if self.layer.debug:
             res += [out["R"].reshape(*lead, *out["R"].shape[1:]), out["J"].reshape(*lead, *out["J"].shape[1:]),
