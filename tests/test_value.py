@@ -258,6 +258,21 @@ def test_one_value_learning_iteration_moves_every_parameter(tmp_path, target: st
     assert set(OBS_KEYS) <= set(rows.keys()) and torch.isfinite(rows[keys.VALUE_TARGET]).all()
 
 
+def test_timeouts_are_stored_only_when_asked(tmp_path) -> None:
+    """Same seed, same first iteration: store_timeouts adds exactly max_steps rows per timed-out episode."""
+    stored = {}
+    for flag in (False, True):
+        cfg = make_env_config([*TINY, f"run_dir={tmp_path}", "algo.epsilon_start=1.0", "algo.num_envs=8",
+                               "algo.train_episodes=8", "env.time_limit=2.0", f"algo.store_timeouts={flag}"])
+        learner = make_value_learner(cfg)
+        state = {"iteration": 0, "frames": 0, "episodes": 0, "updates": 0}
+        row = learner.iteration(state)
+        stored[flag] = row["stored"]
+        timeouts = round(row["timeout_rate"] * state["episodes"])
+    steps = int(round(2.0 / to_env_config(cfg.env).time_step))
+    assert timeouts > 0 and stored[True] - stored[False] == steps * timeouts
+
+
 def test_greedy_policy_takes_the_argmax() -> None:
     """V = -distance to goal: with no human near, the best action is full speed at the goal (robot frame:
     index 5); a human right ahead makes it a collision, and the policy turns away from it."""
@@ -290,6 +305,7 @@ def _td(robot, agents, mask, static):
     ("algo.value_hidden=[0]", "algo.value_hidden=[0]", "integers >= 1"),
     ("algo.bootstrap_terminal=1", "algo.bootstrap_terminal=1", "true or false"),
     ("algo.rl_target=q", "algo.rl_target='q'", "td (CrowdNav), mc"),
+    ("algo.store_timeouts=2", "algo.store_timeouts=2", "true or false"),
     ("env.robot.max_angular_speed=1.0", "env.robot.max_angular_speed=1.0", ">= that"),
 ])
 def test_bad_values_fail_at_start_up(tmp_path, override: str, field: str, allowed: str) -> None:

@@ -23,6 +23,7 @@ epsilon_decay: 4000  # episodes of the linear decay (train.config epsilon_decay)
 gamma: 0.9  # discount, applied as gamma^(dt v_pref) per step (policy.config [rl] gamma)
 value_hidden: []  # hidden widths of the value MLP on robot_feat ([] = one linear layer); experiments set CrowdNav's / RGL's
 rl_target: td  # RL regression target: td (CrowdNav: r + gamma^(dt v_pref) V_target(s') when the step is taken) | mc (navidiff: the stored episode's discounted return, as the imitation targets; docs/baselines.md § TD or Monte-Carlo targets)
+store_timeouts: false  # true: timed-out RL episodes are stored too (rl_target=td bootstraps their last step, mc takes their discounted rewards); CrowdNav (false) stores success and collision episodes only
 bootstrap_terminal: true  # true: the lookahead adds gamma^(dt v_pref) V(s') to propagated collisions and successes too (CrowdNav's predict); false: their value is the reward alone
 val_episodes: 100  # validation episodes every train.eval_every iterations (train.config [env] val_size 100; CrowdNav validates every 1000 episodes)
 best_by: success  # how validation picks policy_best.pt: success | return (see conf/algo/sac.yaml)

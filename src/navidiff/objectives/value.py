@@ -180,8 +180,9 @@ def check_value_algo(algo: DictConfig) -> None:
         raise ValueError(f"algo.il_safety_space={v!r}: must be a number >= 0 (m)")
     if algo.get("rl_target") not in ("td", "mc"):
         raise ValueError(f"algo.rl_target={algo.get('rl_target')!r}: allowed: td (CrowdNav), mc")
-    if not isinstance(algo.get("bootstrap_terminal"), bool):
-        raise ValueError(f"algo.bootstrap_terminal={algo.get('bootstrap_terminal')!r}: must be true or false")
+    for name in ("bootstrap_terminal", "store_timeouts"):
+        if not isinstance(algo.get(name), bool):
+            raise ValueError(f"algo.{name}={algo.get(name)!r}: must be true or false")
     hidden = algo.get("value_hidden")
     if hidden is None or isinstance(hidden, (str, int, float)) or any(
             isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in hidden):

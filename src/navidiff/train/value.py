@@ -8,7 +8,7 @@
 2. deep V-learning: the target network starts as a copy of V; each iteration steps ``num_envs`` envs
    with the epsilon-greedy one-step-lookahead policy (all B x 81 candidates in one forward of V) until
    ``sample_episodes x num_envs`` episodes have ended, stores the transitions of the episodes that ended
-   in success or collision with targets ``r + gamma^(dt v_pref) V_target(s')`` (``r`` at the terminal
+   in success or collision (and timeout, ``store_timeouts``) with targets ``r + gamma^(dt v_pref) V_target(s')`` (``r`` at the terminal
    step; ``rl_target=mc``: the episode's discounted return, as in imitation), and runs ``train_batches`` SGD batches (``rl_learning_rate``) per ``sample_episodes`` episodes;
    the target network is refreshed every ``target_update_interval`` episodes, epsilon decays linearly
    with the episode count.
@@ -292,6 +292,8 @@ def _env_step(learner: ValueLearner, epsilon: float) -> tuple[TensorDict, dict[s
     stats = {"ended": int(done.sum()), "stored": 0, "events": torch.bincount(event[done], minlength=4)[:4].cpu()}
     if stats["ended"]:
         keep = done & ((event == keys.EVENT_SUCCESS) | (event == keys.EVENT_COLLISION))
+        if learner.cfg.algo.store_timeouts:  # the time limit ends the episode: td bootstraps its last step
+            keep = keep | (done & (event == keys.EVENT_TIMEOUT))
         finished = learner.episodes.finish(nxt[keys.STEP_COUNT], keep, discount if mc else None)
         learner.memory.extend(finished)
         stats["stored"] = finished.shape[0]
