@@ -154,7 +154,8 @@ def test_bench_inference_prints_one_line_per_experiment_and_batch():
 
 def test_label_recipe_serves_answers_one_query_over_http_and_stops_on_ctrl_c(tmp_path):
     """recipes/label.py's main(): demo queries, the server up on a free port, one query fetched and answered
-    over HTTP (stored as a human label), then SIGINT stops it cleanly."""
+    over HTTP (stored as a human label), then SIGINT stops it cleanly, even when the process started with
+    SIGINT ignored (as a parent that ignores it, or a shell's background job, passes it on)."""
     import signal
     import sqlite3
     import urllib.request
@@ -162,7 +163,8 @@ def test_label_recipe_serves_answers_one_query_over_http_and_stops_on_ctrl_c(tmp
     store = tmp_path / "labels.sqlite"
     proc = subprocess.Popen([sys.executable, "recipes/label.py", "--store", str(store), "--make-demo-queries", "2",
                              "--port", "0", "--quiet"], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env={"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"})
+                            text=True, env={"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"},
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))  # inherited "ignore"
     try:
         assert proc.stdout.readline().startswith(f"added 2 demo queries to {store}")
         line = proc.stdout.readline()

@@ -22,6 +22,7 @@ labels: a cross-origin JSON POST needs a CORS preflight, which this server never
 from __future__ import annotations
 
 import json
+import signal
 import threading
 import traceback
 from http import HTTPStatus
@@ -258,7 +259,14 @@ def make_server(store: Any, host: str = "127.0.0.1", port: int = 0, annotator_de
 
 def serve(store: Any, host: str = "127.0.0.1", port: int = 8765, annotator_default: str = "anonymous",
           dt: float = 0.25, verbose: bool = True) -> None:
-    """Serves the page until Ctrl-C, printing its URL."""
+    """Serves the page until Ctrl-C (SIGINT) or SIGTERM, printing its URL.
+
+    Both signals get a handler that raises KeyboardInterrupt, so the server stops even when the process
+    started with SIGINT ignored (a parent that ignores it, or a shell's background job, passes that on).
+    """
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.default_int_handler)
     server = make_server(store, host, port, annotator_default, dt)
     server.verbose = verbose
     print(f"labelling page: {server.url}  (Ctrl-C to stop)", flush=True)
