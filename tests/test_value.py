@@ -223,20 +223,22 @@ def test_imitation_reduces_the_value_loss(tmp_path) -> None:
 
 
 def test_episode_buffer_keeps_the_step_targets_or_gives_the_returns() -> None:
-    """Env 0 ends after 3 steps (rewards 0, -0.1, 1), env 1 is not kept; discount 0.5 -> returns
+    """Env 0 ends after 3 steps, env 1 is not kept. rl_target=td: the targets written at step time come
+    back; rl_target=mc (targets hold the rewards 0, -0.1, 1), discount 0.5 -> returns
     0 + 0.5 (-0.1 + 0.5 * 1) = 0.2, -0.1 + 0.5 = 0.4, 1 (hand-computed)."""
     like = TensorDict({keys.ROBOT_RC: torch.zeros(2, 1), keys.VALUE_TARGET: torch.zeros(2, 1)}, batch_size=[2])
-    buf = EpisodeBuffer(like, 4)
-    for t, r in enumerate(([0.0, 5.0], [-0.1, 5.0], [1.0, 5.0])):
-        rows = TensorDict({keys.ROBOT_RC: torch.tensor([[float(t)], [9.0]]),
-                           keys.VALUE_TARGET: torch.tensor([[10.0 + t], [9.0]])}, batch_size=[2])
-        buf.write(torch.tensor([t, t]), rows, torch.tensor(r))
     length, keep = torch.tensor([3, 3]), torch.tensor([True, False])
-    td = buf.finish(length, keep)  # rl_target=td: the targets stored at step time
-    assert td[keys.VALUE_TARGET].flatten().tolist() == [10.0, 11.0, 12.0]
-    mc = buf.finish(length, keep, torch.tensor([0.5, 0.5]))
-    assert mc[keys.ROBOT_RC].flatten().tolist() == [0.0, 1.0, 2.0]
-    torch.testing.assert_close(mc[keys.VALUE_TARGET].flatten(), torch.tensor([0.2, 0.4, 1.0]))
+    out = {}
+    for name, targets in (("td", (10.0, 11.0, 12.0)), ("mc", (0.0, -0.1, 1.0))):
+        buf = EpisodeBuffer(like, 4)
+        for t, y in enumerate(targets):
+            rows = TensorDict({keys.ROBOT_RC: torch.tensor([[float(t)], [9.0]]),
+                               keys.VALUE_TARGET: torch.tensor([[y], [5.0]])}, batch_size=[2])
+            buf.write(torch.tensor([t, t]), rows)
+        out[name] = buf.finish(length, keep, torch.tensor([0.5, 0.5]) if name == "mc" else None)
+    assert out["td"][keys.VALUE_TARGET].flatten().tolist() == [10.0, 11.0, 12.0]
+    assert out["mc"][keys.ROBOT_RC].flatten().tolist() == [0.0, 1.0, 2.0]
+    torch.testing.assert_close(out["mc"][keys.VALUE_TARGET].flatten(), torch.tensor([0.2, 0.4, 1.0]))
 
 
 @pytest.mark.parametrize("target", ["td", "mc"])

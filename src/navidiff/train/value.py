@@ -8,8 +8,9 @@
 2. deep V-learning: the target network starts as a copy of V; each iteration steps ``num_envs`` envs
    with the epsilon-greedy one-step-lookahead policy (all B x 81 candidates in one forward of V) until
    ``sample_episodes x num_envs`` episodes have ended, stores the transitions of the episodes that ended
-   in success or collision (and timeout, ``store_timeouts``) with targets ``r + gamma^(dt v_pref) V_target(s')`` (``r`` at the terminal
-   step; ``rl_target=mc``: the episode's discounted return, as in imitation), and runs ``train_batches`` SGD batches (``rl_learning_rate``) per ``sample_episodes`` episodes;
+   in success or collision (and timeout, ``store_timeouts``) with targets ``r + gamma^(dt v_pref)
+   V_target(s')`` (``r`` at the terminal step; ``rl_target=mc``: the episode's discounted return, as in
+   imitation), and runs ``train_batches`` SGD batches (``rl_learning_rate``) per ``sample_episodes`` episodes;
    the target network is refreshed every ``target_update_interval`` episodes, epsilon decays linearly
    with the episode count.
 
@@ -64,22 +65,20 @@ def iterations(algo: DictConfig) -> int:
 
 
 class EpisodeBuffer:
-    """The running episode of each of B envs: (B, T_max) rows of observation and value target, and rewards.
+    """The running episode of each of B envs: (B, T_max) rows of observation and value target.
 
-    `write` stores step t's row and reward of every env at its own step index; `finish` returns the rows of
-    the envs whose episode ended with a kept outcome (success, collision), in episode then time order, their
-    targets replaced by the episode's discounted returns when given the per-step ``discount`` (``rl_target=mc``).
+    `write` stores step t's row of every env at its own step index; `finish` returns the rows of the
+    envs whose episode ended with a kept outcome, in episode then time order. Given the per-step
+    ``discount`` (``rl_target=mc``, where each row's target holds the step's reward), the targets are
+    replaced by the episode's discounted returns.
     """
 
     def __init__(self, like: TensorDict, max_steps: int) -> None:
         b = like.shape[0]
         self.rows = like.unsqueeze(1).expand(b, max_steps).clone().zero_()
-        self.reward = torch.zeros(b, max_steps, dtype=like.get(keys.VALUE_TARGET).dtype, device=like.device)
 
-    def write(self, step: torch.Tensor, rows: TensorDict, reward: torch.Tensor) -> None:
-        env = torch.arange(rows.shape[0], device=step.device)
-        self.rows[env, step] = rows
-        self.reward[env, step] = reward
+    def write(self, step: torch.Tensor, rows: TensorDict) -> None:
+        self.rows[torch.arange(rows.shape[0], device=step.device), step] = rows
 
     def finish(self, length: torch.Tensor, keep: torch.Tensor, discount: torch.Tensor | None = None) -> TensorDict:
         """length (B,) steps of each ended episode, keep (B,) bool, discount (B,) or None -> the kept rows (n,)."""
@@ -87,8 +86,8 @@ class EpisodeBuffer:
         if discount is None:
             return self.rows[valid]
         rows = self.rows[keep]  # (k, T): only the kept episodes' returns are computed
-        returns = mc_returns(self.reward[keep], valid[keep], discount[keep])
-        rows.set(keys.VALUE_TARGET, returns.unsqueeze(-1))
+        rewards = rows.get(keys.VALUE_TARGET).squeeze(-1)
+        rows.set(keys.VALUE_TARGET, mc_returns(rewards, valid[keep], discount[keep]).unsqueeze(-1))
         return rows[valid[keep]]
 
 
@@ -280,13 +279,13 @@ def _env_step(learner: ValueLearner, epsilon: float) -> tuple[TensorDict, dict[s
     discount = float(learner.cfg.algo.gamma) ** (env.cfg.time_step * td[keys.ROBOT_STATE][:, 7])
     reward = nxt[keys.REWARD].reshape(b)
     mc = learner.cfg.algo.rl_target == "mc"
-    if mc:  # the episode's return replaces it in `EpisodeBuffer.finish`
+    if mc:  # the step's reward; `EpisodeBuffer.finish` turns it into the episode's return
         y = reward
     else:
         next_value = learner.target(*(_observe(nxt, learner.use_heading).get(k) for k in OBS_KEYS)).reshape(b)
         y = td_targets(reward, nxt[keys.TERMINATED].reshape(b), discount, next_value)
     rows.set(keys.VALUE_TARGET, y.unsqueeze(-1))
-    learner.episodes.write(step, rows, reward)
+    learner.episodes.write(step, rows)
     done = nxt[keys.DONE].reshape(b)
     event = nxt[keys.EVENT]
     stats = {"ended": int(done.sum()), "stored": 0, "events": torch.bincount(event[done], minlength=4)[:4].cpu()}
