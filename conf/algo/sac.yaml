@@ -27,3 +27,6 @@ best_by: success  # how validation picks policy_best.pt: success (highest succes
 best_success_tolerance: 0.01  # best_by=return: success-rate drop below the first candidate a later candidate may have
 test_policy: null  # the policy the final evaluation tests: null (train.test_policy) | last | best (policy_best.pt)
 max_grad_norm: 10.0  # gradient-norm clip per optimizer (actor, Q, alpha)
+anchor_coeff: 0.0  # weight of the actor's anchor to the pre-trained policy (navidiff.train.anchor; issue 15): actor loss += coeff * D, D = mean squared distance of the two policies' component actions (normalised units: 1 = half the box width); 0 = plain SAC; needs init_from or a pretrain stage
+anchor_bound: null  # null: the fixed weight anchor_coeff; a number: keep sqrt(D) <= this by dual ascent on the weight (starting at anchor_coeff), like SAC's temperature
+anchor_lr: 0.05  # anchor_bound: Adam learning rate of log(weight) (a step moves the weight by up to ~5 %)

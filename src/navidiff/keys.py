@@ -53,6 +53,7 @@ PH_J = "ph_J"  # (B, 4M, 4M) interconnection matrix (debug=True only)
 PH_GRAD_H = "ph_grad_H"  # (B, M, 4) dH/dx per agent [dq, dp] (debug=True only)
 # --- leapfrog diffusion head and mixture policy (navidiff.models.diffusion / mixture) --------------
 CAND_ACTIONS = "cand_actions"  # (B, K, 2) pre-tanh locations of the K candidate actions (mixture components)
+ANCHOR_LOC = "anchor_loc"  # (B, [K,] 2) the pre-trained actor's tanh(component locations) on a frame (SAC actor anchor)
 LED_MU = "led_mu"  # (B, 2) initializer mean (pre-tanh)
 LED_LOGVAR = "led_logvar"  # (B, 1) initializer log-variance
 # --- value learning with a one-step lookahead (navidiff.models.lookahead / value, algo=value) ------

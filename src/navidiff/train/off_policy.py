@@ -7,6 +7,7 @@ load against torch 2.13), `SACLoss` with an L2 critic, two Q-networks with their
 ``-2``, `SoftUpdate` of the target Q-networks. The actor is initialised from a PPO checkpoint
 (``algo.init_from``, required for fine-tuning; null trains from scratch) and frozen for the first
 ``algo.q_warmup_updates`` updates while the Q-networks learn (the PPO critic is a V, not a Q).
+``algo.anchor_coeff`` > 0 adds the actor anchor to the pre-trained policy (`navidiff.train.anchor`).
 
 ``feedback`` (`navidiff.train.rlhf`) plugs the preference stage in: it relabels every collected
 batch with the learned reward before it enters the buffer and, on its schedule, collects labels,
@@ -40,6 +41,7 @@ from navidiff.envs.factory import apply_threads
 from navidiff.models.factory import encoder_in_keys, make_encoder, observation_sizes
 from navidiff.models.condition import PREFERENCE_DIM
 from navidiff.models.heads import make_mlp, with_extra
+from navidiff.train.anchor import PolicyAnchor
 from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, report_resume, warm_start
 from navidiff.train.logging import make_logger
 from navidiff.train.loop import (
@@ -91,8 +93,9 @@ def make_qvalue(cfg: DictConfig, env: Any) -> ValueOperator:
                          out_keys=[STATE_ACTION_VALUE])
 
 
-def check_sac(algo: DictConfig) -> None:
-    """Start-up checks of ``cfg.algo`` for SAC, naming field, value and what is allowed."""
+def check_sac(algo: DictConfig, pretrained: bool = False) -> None:
+    """Start-up checks of ``cfg.algo`` for SAC, naming field, value and what is allowed (``pretrained``: a
+    `pretrain` stage will set ``algo.init_from``)."""
     rules = {
         "num_envs": (1, None), "frames_per_batch": (1, None), "total_frames": (1, None), "batch_size": (1, None),
         "buffer_size": (1, None), "updates_per_batch": (1, None), "q_warmup_updates": (0, None),
@@ -116,7 +119,37 @@ def check_sac(algo: DictConfig) -> None:
     if algo.frames_per_batch % algo.num_envs:
         raise ValueError(f"algo.frames_per_batch={algo.frames_per_batch}: must be a multiple of "
                          f"algo.num_envs={algo.num_envs}")
+    check_anchor(algo, pretrained)
     check_best_policy(algo)
+
+
+def check_anchor(algo: DictConfig, pretrained: bool = False) -> None:
+    """``algo.anchor_coeff`` / ``anchor_bound`` / ``anchor_lr``, checked at start-up."""
+    coeff, bound, lr = algo.get("anchor_coeff", 0.0), algo.get("anchor_bound"), algo.get("anchor_lr", 0.05)
+    if isinstance(coeff, bool) or not isinstance(coeff, (int, float)) or not coeff >= 0:
+        raise ValueError(f"algo.anchor_coeff={coeff!r}: must be a number >= 0 (0: plain SAC, no anchor)")
+    if bound is not None and (isinstance(bound, bool) or not isinstance(bound, (int, float)) or not bound > 0):
+        raise ValueError(f"algo.anchor_bound={bound!r}: must be null (fixed algo.anchor_coeff) or a number > 0 "
+                         "(RMS distance to the pre-trained policy, normalised action units)")
+    if bound is not None and coeff == 0:
+        raise ValueError("algo.anchor_bound is set but algo.anchor_coeff=0: the bound's weight starts at "
+                         "algo.anchor_coeff, which must be > 0 (e.g. 1.0)")
+    if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not lr > 0:
+        raise ValueError(f"algo.anchor_lr={lr!r}: must be a number > 0")
+    if coeff > 0 and not (algo.get("init_from") or pretrained):
+        raise ValueError(f"algo.anchor_coeff={coeff}: the anchor needs a pre-trained policy; set algo.init_from "
+                         "(a PPO checkpoint.pt) or a `pretrain` stage, or algo.anchor_coeff=0")
+
+
+def make_anchor(cfg: DictConfig, env: Any) -> PolicyAnchor | None:
+    """The actor anchor of ``cfg.algo`` (None when ``anchor_coeff`` is 0): a fresh actor loaded from
+    ``algo.init_from`` (so a resumed run anchors to the pre-trained policy, not to its own last weights)."""
+    algo = cfg.algo
+    if not algo.get("anchor_coeff", 0.0):
+        return None
+    pretrained, _ = make_models(cfg, env)
+    warm_start(str(algo.init_from), {"actor": pretrained})
+    return PolicyAnchor(pretrained, float(algo.anchor_coeff), algo.get("anchor_bound"), float(algo.get("anchor_lr", 0.05)))
 
 
 def make_sac_loss(algo: DictConfig, actor: TensorDictModule, qvalue: TensorDictModule) -> tuple[SACLoss, SoftUpdate]:
@@ -138,13 +171,22 @@ def _optimizers(algo: DictConfig, loss: SACLoss) -> dict[str, torch.optim.Optimi
 
 
 def sac_update(loss: SACLoss, optims: dict[str, torch.optim.Optimizer], sample: TensorDictBase,
-               train_actor: bool, max_grad_norm: float) -> dict[str, float]:
-    """One SAC step on ``sample``: Q always; actor and alpha unless ``train_actor`` is False (Q warm-up)."""
+               train_actor: bool, max_grad_norm: float, anchor: PolicyAnchor | None = None,
+               actor: TensorDictModule | None = None) -> dict[str, float]:
+    """One SAC step on ``sample``: Q always; actor and alpha unless ``train_actor`` is False (Q warm-up);
+    with an ``anchor``, its term joins the actor's loss (``loss_anchor``) and its weight takes its step."""
     out = loss(sample)
     names = ["loss_qvalue"] + (["loss_actor", "loss_alpha"] if train_actor else [])
+    anchor_stats: dict[str, float] = {}
+    loss_coeff = None
+    if anchor is not None and train_actor:
+        out["loss_anchor"], loss_coeff, anchor_stats = anchor.loss(actor, sample)
+        names.append("loss_anchor")
     for o in optims.values():
         o.zero_grad(set_to_none=True)
     sum(out[n] for n in names).backward()
+    if anchor is not None:
+        anchor.step(loss_coeff)
     stats: dict[str, float] = {}
     for name, opt in optims.items():
         if name == "actor" and not train_actor or name == "alpha" and not train_actor:
@@ -153,6 +195,7 @@ def sac_update(loss: SACLoss, optims: dict[str, torch.optim.Optimizer], sample: 
         stats[f"grad_norm_{name}"] = float(torch.nn.utils.clip_grad_norm_(params, max_grad_norm))
         opt.step()
     stats.update({k: float(v.detach()) for k, v in out.items() if v.numel() == 1})
+    stats.update(anchor_stats)
     return stats
 
 
@@ -180,6 +223,7 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
         qvalue(env.fake_tensordict())
     loss, target = make_sac_loss(algo, actor, qvalue)
     optims = _optimizers(algo, loss)
+    anchor = make_anchor(cfg, env)
     buffer = _buffer(algo)
     n_iter = math.ceil(int(algo.total_frames) / int(algo.frames_per_batch))
     config = OmegaConf.to_container(cfg, resolve=True)
@@ -196,7 +240,8 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
                 # a copy: buffer[:] views the whole preallocated storage, which torch.save would write at
                 # algo.buffer_size rows (1.1 GB for the default RLHF stage instead of what it holds)
                 "buffer": buffer[:].clone() if len(buffer) else None,
-                "feedback": feedback.state_dict() if feedback is not None else None}
+                "feedback": feedback.state_dict() if feedback is not None else None,
+                "anchor": anchor.state_dict() if anchor is not None else None}
 
     if tr.resume and ckpt_path.exists():
         ckpt = load_resumable(ckpt_path, config)
@@ -209,6 +254,8 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
             buffer.extend(ckpt["buffer"])
         if feedback is not None:
             feedback.load_state_dict(ckpt["feedback"])
+        if anchor is not None:
+            anchor.load_state_dict(ckpt["anchor"])
         state = {k: ckpt.get(k, v) for k, v in state.items()}  # keys added since: defaults
         report_resume(ckpt_path, snapshot())
     elif algo.get("init_from"):
@@ -245,6 +292,8 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
             stats_fb: dict[str, float] = {}
             if feedback is not None:
                 batch = feedback.on_batch(batch)
+            if anchor is not None:
+                batch = anchor.label(batch)
             buffer.extend(batch.reshape(-1).exclude(*_BUFFER_DROP))
             state["frames"] += batch.numel()
             if feedback is not None:
@@ -253,7 +302,8 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
             if len(buffer) >= int(algo.batch_size):
                 for _ in range(int(algo.updates_per_batch)):
                     train_actor = state["updates"] >= int(algo.q_warmup_updates)
-                    stats = sac_update(loss, optims, buffer.sample(), train_actor, float(algo.max_grad_norm))
+                    stats = sac_update(loss, optims, buffer.sample(), train_actor, float(algo.max_grad_norm),
+                                       anchor, actor)
                     state["updates"] += 1
                     if state["updates"] % int(algo.target_update_every) == 0:
                         target.step()

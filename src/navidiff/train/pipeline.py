@@ -74,6 +74,13 @@ def run_training(cfg: DictConfig) -> dict[str, Any]:
         from navidiff.train.value import run_value
 
         return run_value(cfg)
+    from navidiff.train.off_policy import check_sac
+
+    check_sac(cfg.algo, pretrained=bool(cfg.get("pretrain")))  # before a PPO stage that may take hours
+    if name == "rlhf":
+        from navidiff.train.rlhf import check_rlhf
+
+        check_rlhf(cfg.algo)
     stages: list[dict[str, Any]] = []
     if cfg.get("pretrain"):
         from navidiff.train.on_policy import run_ppo
