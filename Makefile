@@ -19,7 +19,8 @@ $(STAMP): pyproject.toml Makefile
 	touch $(STAMP)
 
 test: $(STAMP) browser-deps
-	WANDB_MODE=disabled $(VPY) -m pytest -q
+	# --durations: the 25 slowest tests, so that a CI run shows where its 20-minute budget goes
+	WANDB_MODE=disabled $(VPY) -m pytest -q --durations=25
 
 demo: $(STAMP)
 	WANDB_MODE=offline $(VPY) recipes/train.py experiment=demo

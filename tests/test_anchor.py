@@ -80,10 +80,13 @@ def test_anchor_fields_are_checked_at_start_up(tmp_path, field, value, message) 
 
 
 def test_anchor_needs_a_pretrained_policy(tmp_path) -> None:
+    """algo=rlhf anchors by default (anchor_coeff 10, bound 0.2); without a pre-trained policy that is an error."""
+    with pytest.raises(ValueError, match=r"algo.anchor_coeff=10.0: the anchor needs a pre-trained policy"):
+        run_training(_cfg(f"run_dir={tmp_path}", "pretrain=null"))
     with pytest.raises(ValueError, match=r"algo.anchor_coeff=1.0: the anchor needs a pre-trained policy"):
         run_training(_cfg(f"run_dir={tmp_path}", "pretrain=null", "algo.anchor_coeff=1.0"))
     with pytest.raises(ValueError, match=r"algo.anchor_bound is set but algo.anchor_coeff=0"):
-        run_training(_cfg(f"run_dir={tmp_path}", "algo.anchor_bound=0.1"))
+        run_training(_cfg(f"run_dir={tmp_path}", "algo.anchor_coeff=0", "algo.anchor_bound=0.1"))
 
 
 def _deviation(cfg, pretrained: str, tuned: str) -> tuple[float, float]:
@@ -111,7 +114,7 @@ def test_anchored_actor_stays_within_its_bound_where_plain_sac_drifts(tmp_path, 
     monkeypatch.setenv("WANDB_MODE", "disabled")
     common = ["algo.actor_lr=1e-3", "train.final_eval=false"]
     plain, anchored = tmp_path / "plain", tmp_path / "anchored"
-    run_training(_cfg(f"run_dir={plain}", *common))
+    run_training(_cfg(f"run_dir={plain}", "algo.anchor_coeff=0", "algo.anchor_bound=null", *common))  # plain SAC
     pre = str(plain / "pretrain" / "checkpoint.pt")
     args = [f"run_dir={anchored}", "pretrain=null", f"algo.init_from={pre}", "algo.anchor_coeff=10.0",
             "algo.anchor_bound=0.1", "algo.anchor_lr=0.1", *common]

@@ -248,7 +248,7 @@ def test_best_policy_fields_are_checked_at_start_up(field, value, message) -> No
     from navidiff.train.off_policy import check_sac
 
     with pytest.raises(ValueError, match=message):
-        check_sac(_cfg(f"{field}={value}").algo)
+        check_sac(_cfg(f"{field}={value}").algo, pretrained=True)  # the tiny config has a pretrain stage
 
 
 @pytest.mark.parametrize("later,best", [(0.5, 0), (0.9, 10)])

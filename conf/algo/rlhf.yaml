@@ -10,6 +10,8 @@ val_episodes: 500  # validation episodes (95 % interval of a success rate near 0
 best_by: return  # the pre-trained policy is the first candidate; a fine-tuned one replaces it only with success >= its success - 1 point and a higher discounted env return (reward=preference in experiment=navidiff: the scripted teachers' true reward)
 test_policy: best  # test policy_best.pt: the fine-tuning stage cannot end below what validation says pre-training reached
 actor_lr: 1.0e-5  # conservative actor step on a fresh Q and a learned reward (SAC default 1e-4)
+anchor_coeff: 10.0  # the actor anchored to the pre-trained policy (SAC default 0 = none; docs/training.md § Anchoring): without it the fine-tuned policy fell from 97 % to 45 % validation success (seed 0, 32k frames), with it stayed at 98 %; starting weight of the bound's dual variable
+anchor_bound: 0.2  # RMS distance (normalised action units; m/s for the 1 m/s box) of the component actions to the pre-trained policy's, kept by dual ascent on the weight
 segment_length: 20  # H, steps per segment (5 s); terminated episodes are padded with flagged absorbing steps
 segment_tail_pad: 0  # up to this many absorbing steps after an ended episode (0 .. H-1; H-1: any start, so segments show the episode end more often; issue 15); 0 = B-Pref's uniform starts within the episode
 seed_frames: 3200  # frames collected before the first feedback round (the actor's own PPO behaviour)
