@@ -109,7 +109,12 @@ def _sac_step(cfg, env, actor) -> None:
 
     from navidiff.train.off_policy import check_sac, make_qvalue, make_sac_loss, sac_update
 
-    check_sac(cfg.algo)
+    from navidiff.train.anchor import PolicyAnchor
+
+    check_sac(cfg.algo, pretrained=True)  # the fresh actor stands in for a pre-trained one
+    algo = cfg.algo
+    anchor = (PolicyAnchor(actor, float(algo.anchor_coeff), algo.anchor_bound, float(algo.anchor_lr))
+              if algo.get("anchor_coeff", 0) else None)  # algo=rlhf anchors by default
     qvalue = make_qvalue(cfg, env)
     loss, target = make_sac_loss(cfg.algo, actor, qvalue)
     optims = {"actor": torch.optim.Adam(loss.actor_network_params.values(True, True), lr=1e-3),
@@ -119,9 +124,11 @@ def _sac_step(cfg, env, actor) -> None:
     batch = next(iter(collector))
     collector.shutdown()
     rb = ReplayBuffer(storage=LazyTensorStorage(100), batch_size=8)
-    rb.extend(batch.reshape(-1))
+    rb.extend((anchor.label(batch) if anchor is not None else batch).reshape(-1))
     before = loss.log_alpha.detach().clone()
-    stats = sac_update(loss, optims, rb.sample(), True, 10.0)
+    stats = sac_update(loss, optims, rb.sample(), True, 10.0, anchor, actor)
+    if anchor is not None:  # the actor is still its own copy: the anchor term is 0
+        assert stats["anchor_rms"] < 1e-6 and stats["loss_anchor"] < 1e-9  # float rounding between batch sizes
     target.step()
     for k in ("loss_qvalue", "loss_actor", "loss_alpha", "grad_norm_actor", "grad_norm_qvalue"):
         assert math.isfinite(stats[k]), k
