@@ -113,15 +113,29 @@ def test_train_cfg_job_and_info_compose_every_experiment():
     script adds must not land after Hydra's flags), and `--info config` works too."""
     import yaml
 
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
     names = sorted(p.stem for p in (REPO / "conf" / "experiment").glob("*.yaml"))
     assert len(names) >= 11
+    # the script's own path (its argument handling) on one experiment of each training family; every
+    # experiment composed in-process (the same config tree; 14 processes cost ~100 s of CI on 2 cores)
+    scripted = ["navidiff", "orca", "sarl_value"]
     env = {"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"}
     procs = {n: subprocess.Popen([sys.executable, "recipes/train.py", f"experiment={n}", "--cfg", "job"], cwd=REPO,
-                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) for n in names}
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) for n in scripted}
+    configs = {}
     for name, proc in procs.items():
         out, err = proc.communicate(timeout=300)
         assert proc.returncode == 0, (name, err[-2000:])
-        cfg = yaml.safe_load(out)
+        configs[name] = yaml.safe_load(out)
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        for name in names:
+            composed = OmegaConf.to_container(compose(config_name="config", overrides=[f"experiment={name}"]))
+            if name in configs:
+                assert composed == configs[name], name  # the script prints exactly the composed config
+            configs[name] = composed
+    for name, cfg in configs.items():
         assert cfg["experiment_name"] == name and cfg["run_dir"] == "${output_dir}/${experiment_name}/seed${seed}"
         assert "algo" in cfg and "env" in cfg and cfg["env"]["orca"]["backend"] == "auto"
     info = _run("recipes/train.py", "experiment=navistar", "--info", "config")
