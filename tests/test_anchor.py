@@ -41,10 +41,10 @@ def test_anchor_term_and_its_dual_step_by_hand(tmp_path) -> None:
     when D < bound^2."""
     cfg = _cfg(f"run_dir={tmp_path}")
     _, actor, td = _actor_and_states(cfg)
-    anchor = PolicyAnchor(actor, coeff=2.0, bound=0.01, lr=0.1)
+    anchor = PolicyAnchor(actor, actor, coeff=2.0, bound=0.01, lr=0.1)
     td = anchor.label(td)
     assert td.get(keys.ANCHOR_LOC).shape == (td.numel(), actor.module[0][-2].module.head.candidates, 2)
-    loss, loss_coeff, stats = anchor.loss(actor, td)
+    loss, loss_coeff, stats = anchor.loss(td)
     assert float(loss.detach()) == 0.0 and stats["anchor_rms"] == 0.0
     anchor.step(loss_coeff)  # D = 0 < bound^2: the weight's log falls by lr (Adam's first step)
     assert math.log(anchor.coeff) == pytest.approx(math.log(2.0) - 0.1, abs=2e-5)  # Adam: lr g / (|g| + 1e-8)
@@ -56,7 +56,7 @@ def test_anchor_term_and_its_dual_step_by_hand(tmp_path) -> None:
     z = actor.get_dist_params(td.copy()).get(keys.CAND_ACTIONS)
     hand = (torch.tanh(z) - torch.tanh(z_pre)).pow(2).sum(-1).mean()
     assert float(hand.detach()) > 0.01 ** 2
-    loss, loss_coeff, stats = anchor.loss(actor, td)
+    loss, loss_coeff, stats = anchor.loss(td)
     assert float(loss.detach()) == pytest.approx(anchor.coeff * float(hand.detach()), rel=1e-5)
     assert stats["anchor_rms"] == pytest.approx(float(hand.detach().sqrt()), rel=1e-5)
     before = math.log(anchor.coeff)
@@ -64,7 +64,7 @@ def test_anchor_term_and_its_dual_step_by_hand(tmp_path) -> None:
     assert math.log(anchor.coeff) > before
     torch.testing.assert_close(component_actions(anchor.frozen, td), torch.tanh(z_pre))  # the copy stays frozen
     anchor.log_coeff.data.fill_(-50.0)
-    anchor.step(anchor.loss(actor, td)[1])
+    anchor.step(anchor.loss(td)[1])
     assert anchor.coeff == pytest.approx(COEFF_MIN)  # clamped
 
 

@@ -113,7 +113,7 @@ def _sac_step(cfg, env, actor) -> None:
 
     check_sac(cfg.algo, pretrained=True)  # the fresh actor stands in for a pre-trained one
     algo = cfg.algo
-    anchor = (PolicyAnchor(actor, float(algo.anchor_coeff), algo.anchor_bound, float(algo.anchor_lr))
+    anchor = (PolicyAnchor(actor, actor, float(algo.anchor_coeff), algo.anchor_bound, float(algo.anchor_lr))
               if algo.get("anchor_coeff", 0) else None)  # algo=rlhf anchors by default
     qvalue = make_qvalue(cfg, env)
     loss, target = make_sac_loss(cfg.algo, actor, qvalue)
@@ -126,7 +126,7 @@ def _sac_step(cfg, env, actor) -> None:
     rb = ReplayBuffer(storage=LazyTensorStorage(100), batch_size=8)
     rb.extend((anchor.label(batch) if anchor is not None else batch).reshape(-1))
     before = loss.log_alpha.detach().clone()
-    stats = sac_update(loss, optims, rb.sample(), True, 10.0, anchor, actor)
+    stats = sac_update(loss, optims, rb.sample(), True, 10.0, anchor)
     if anchor is not None:  # the actor is still its own copy: the anchor term is 0
         assert stats["anchor_rms"] < 1e-6 and stats["loss_anchor"] < 1e-9  # float rounding between batch sizes
     target.step()

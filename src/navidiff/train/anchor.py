@@ -46,12 +46,15 @@ def component_actions(actor: TensorDictModule, td: TensorDictBase) -> Tensor:
 class PolicyAnchor:
     """Anchor of a fine-tuned actor to its pre-trained copy: batch -> ``anchor_loc``; minibatch -> loss.
 
+    ``actor`` is the live (trained) actor, ``pretrained`` the policy it is anchored to (copied and frozen).
     ``label(batch)``: batch (*b) -> batch with ``anchor_loc`` (*b, [K,] A), the frozen copy's
-    `component_actions`. ``loss(actor, sample)``: sample (n,) with ``anchor_loc`` -> ``(loss_anchor,
+    `component_actions`. ``loss(sample)``: sample (n,) with ``anchor_loc`` -> ``(loss_anchor,
     loss_anchor_coeff or None, stats)``; stats: ``anchor_rms`` = sqrt(D), ``anchor_coeff``.
     """
 
-    def __init__(self, pretrained: TensorDictModule, coeff: float, bound: float | None = None, lr: float = 0.05) -> None:
+    def __init__(self, actor: TensorDictModule, pretrained: TensorDictModule, coeff: float, bound: float | None = None,
+                 lr: float = 0.05) -> None:
+        self.actor = actor
         self.frozen = copy.deepcopy(pretrained).requires_grad_(False).eval()
         self.bound = None if bound is None else float(bound)
         self.log_coeff = torch.tensor(math.log(float(coeff)), requires_grad=self.bound is not None)
@@ -66,8 +69,8 @@ class PolicyAnchor:
         batch.set(keys.ANCHOR_LOC, component_actions(self.frozen, batch))
         return batch
 
-    def loss(self, actor: TensorDictModule, sample: TensorDictBase) -> tuple[Tensor, Tensor | None, dict[str, float]]:
-        dev = (component_actions(actor, sample) - sample.get(keys.ANCHOR_LOC)).pow(2).sum(-1).mean()
+    def loss(self, sample: TensorDictBase) -> tuple[Tensor, Tensor | None, dict[str, float]]:
+        dev = (component_actions(self.actor, sample) - sample.get(keys.ANCHOR_LOC)).pow(2).sum(-1).mean()
         coeff = self.log_coeff.detach().exp()
         loss_coeff = None if self.bound is None else self.log_coeff * (self.bound ** 2 - dev.detach())
         return coeff * dev, loss_coeff, {"anchor_rms": float(dev.detach().sqrt()), "anchor_coeff": float(coeff)}

@@ -125,7 +125,7 @@ def check_sac(algo: DictConfig, pretrained: bool = False) -> None:
 
 def check_anchor(algo: DictConfig, pretrained: bool = False) -> None:
     """``algo.anchor_coeff`` / ``anchor_bound`` / ``anchor_lr``, checked at start-up."""
-    coeff, bound, lr = algo.get("anchor_coeff", 0.0), algo.get("anchor_bound"), algo.get("anchor_lr", 0.05)
+    coeff, bound, lr = algo.get("anchor_coeff"), algo.get("anchor_bound"), algo.get("anchor_lr")
     if isinstance(coeff, bool) or not isinstance(coeff, (int, float)) or not coeff >= 0:
         raise ValueError(f"algo.anchor_coeff={coeff!r}: must be a number >= 0 (0: plain SAC, no anchor)")
     if bound is not None and (isinstance(bound, bool) or not isinstance(bound, (int, float)) or not bound > 0):
@@ -141,15 +141,15 @@ def check_anchor(algo: DictConfig, pretrained: bool = False) -> None:
                          "(a PPO checkpoint.pt) or a `pretrain` stage, or algo.anchor_coeff=0")
 
 
-def make_anchor(cfg: DictConfig, env: Any) -> PolicyAnchor | None:
-    """The actor anchor of ``cfg.algo`` (None when ``anchor_coeff`` is 0): a fresh actor loaded from
+def make_anchor(cfg: DictConfig, env: Any, actor: TensorDictModule) -> PolicyAnchor | None:
+    """The anchor of ``actor`` under ``cfg.algo`` (None when ``anchor_coeff`` is 0), to a fresh actor loaded from
     ``algo.init_from`` (so a resumed run anchors to the pre-trained policy, not to its own last weights)."""
     algo = cfg.algo
-    if not algo.get("anchor_coeff", 0.0):
+    if not algo.anchor_coeff:
         return None
     pretrained, _ = make_models(cfg, env)
     warm_start(str(algo.init_from), {"actor": pretrained})
-    return PolicyAnchor(pretrained, float(algo.anchor_coeff), algo.get("anchor_bound"), float(algo.get("anchor_lr", 0.05)))
+    return PolicyAnchor(actor, pretrained, float(algo.anchor_coeff), algo.anchor_bound, float(algo.anchor_lr))
 
 
 def make_sac_loss(algo: DictConfig, actor: TensorDictModule, qvalue: TensorDictModule) -> tuple[SACLoss, SoftUpdate]:
@@ -171,8 +171,7 @@ def _optimizers(algo: DictConfig, loss: SACLoss) -> dict[str, torch.optim.Optimi
 
 
 def sac_update(loss: SACLoss, optims: dict[str, torch.optim.Optimizer], sample: TensorDictBase,
-               train_actor: bool, max_grad_norm: float, anchor: PolicyAnchor | None = None,
-               actor: TensorDictModule | None = None) -> dict[str, float]:
+               train_actor: bool, max_grad_norm: float, anchor: PolicyAnchor | None = None) -> dict[str, float]:
     """One SAC step on ``sample``: Q always; actor and alpha unless ``train_actor`` is False (Q warm-up);
     with an ``anchor``, its term joins the actor's loss (``loss_anchor``) and its weight takes its step."""
     out = loss(sample)
@@ -180,7 +179,7 @@ def sac_update(loss: SACLoss, optims: dict[str, torch.optim.Optimizer], sample: 
     anchor_stats: dict[str, float] = {}
     loss_coeff = None
     if anchor is not None and train_actor:
-        out["loss_anchor"], loss_coeff, anchor_stats = anchor.loss(actor, sample)
+        out["loss_anchor"], loss_coeff, anchor_stats = anchor.loss(sample)
         names.append("loss_anchor")
     for o in optims.values():
         o.zero_grad(set_to_none=True)
@@ -223,7 +222,7 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
         qvalue(env.fake_tensordict())
     loss, target = make_sac_loss(algo, actor, qvalue)
     optims = _optimizers(algo, loss)
-    anchor = make_anchor(cfg, env)
+    anchor = make_anchor(cfg, env, actor)
     buffer = _buffer(algo)
     n_iter = math.ceil(int(algo.total_frames) / int(algo.frames_per_batch))
     config = OmegaConf.to_container(cfg, resolve=True)
@@ -303,7 +302,7 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
                 for _ in range(int(algo.updates_per_batch)):
                     train_actor = state["updates"] >= int(algo.q_warmup_updates)
                     stats = sac_update(loss, optims, buffer.sample(), train_actor, float(algo.max_grad_norm),
-                                       anchor, actor)
+                                       anchor)
                     state["updates"] += 1
                     if state["updates"] % int(algo.target_update_every) == 0:
                         target.step()
