@@ -13,7 +13,7 @@ from torchrl.envs import Compose, TransformedEnv
 from navidiff.envs.action_frame import RobotCentricAction
 from navidiff.envs.factory import make_env, make_env_config
 from navidiff.keys import (
-    ACTION, AGENT_IS_STATIC, AGENT_MASK, AGENTS, DONE, NEXT, PREFERENCE, REWARD, ROBOT_STATE, STEP_COUNT,
+    ACTION, AGENT_IS_STATIC, AGENT_MASK, AGENTS, DONE, ENV_REWARD, NEXT, PREFERENCE, REWARD, ROBOT_STATE, STEP_COUNT,
 )
 from navidiff.rlhf.reward_model import (
     ABSORBING, RewardModel, RewardRelabel, bt_loss, feature_layout, relabel_buffer, reward_feature_dim,
@@ -291,3 +291,71 @@ def test_state_dict_roundtrip_and_config_check() -> None:
     with pytest.raises(ValueError, match="hidden"):
         RewardModel(k=2, hidden=16).load_state_dict(model.state_dict())
     assert ABSORBING == "absorbing"
+
+
+# --- residual on the env reward, compliance inputs, the linear net (experiment=navidiff's reward) --------------
+def test_bt_loss_offset_is_a_known_part_of_the_logit() -> None:
+    r_left, r_right = torch.tensor([1.0, 0.5]), torch.tensor([0.2, 2.0])
+    pref, offset = torch.tensor([0.0, 1.0]), torch.tensor([1.5, -3.0])  # logits 0.7, -1.5
+    want = 0.5 * (math.log(1 + math.exp(0.7)) + math.log(1 + math.exp(1.5)))
+    assert math.isclose(float(bt_loss(r_left, r_right, pref, offset)), want, rel_tol=1e-6)
+    assert math.isclose(float(bt_loss(r_left + 2.0, r_right - 1.0, pref, offset + 3.0)),
+                        float(bt_loss(r_left, r_right, pref, offset)), rel_tol=1e-6)
+
+
+def _compliance_pairs(n: int, g: torch.Generator, weights: torch.Tensor, h: int = 10):
+    """Oracle pairs of segments whose true return is env + weights . compliance (the layout of
+    ``reward_features(..., compliance=True)``; the other inputs are noise)."""
+    dim, sl = reward_feature_dim(5, True), feature_layout(5, True)["compliance"]
+
+    def side(count: int):
+        f = torch.randn(count, h, dim, generator=g)
+        f[..., sl] = torch.rand(count, h, 3, generator=g) * torch.tensor([0.6, 1.0, 2.0])
+        env = torch.randn(count, h, generator=g) * 0.3
+        return f, env, env.sum(-1) + (f[..., sl] @ weights).sum(-1)
+
+    (fl, el, tl), (fr, er, tr) = side(n), side(n)
+    return fl, fr, (tr > tl).float(), er.sum(-1) - el.sum(-1)
+
+
+def test_linear_residual_recovers_the_teachers_weights_from_oracle_labels() -> None:
+    """net=linear on the compliance inputs, the env-return difference in the logit: 300 oracle labels give
+    back the teacher's per-step weights (navidiff-pref-v1 at dt 0.25: -2.5 per m short, -0.25 per unit of
+    speed deviation, -0.25 per wrong-side pass) and rank fresh pairs as the teacher does."""
+    g = torch.Generator().manual_seed(30)
+    true_w = torch.tensor([-2.5, -0.25, -0.25])
+    left, right, prefs, offset = _compliance_pairs(300, g, true_w)
+    model = RewardModel(k=5, compliance=True, net="linear", zero_output=True, lr=1e-2,
+                        generator=torch.Generator().manual_seed(31))
+    assert float(model.predict(left).abs().max()) == 0.0  # starts as the env reward
+    hist = model.train(left, right, prefs, epochs=200, batch=128, target_acc=1.0, patience=30, offset=offset,
+                       generator=torch.Generator().manual_seed(32))
+    w = torch.stack([m[0].weight[0] for m in model.ensemble.members]).mean(0).detach()
+    fl, fr, fp, fo = _compliance_pairs(2000, g, true_w)
+    acc = model.accuracy(fl, fr, fp, fo)
+    env_only = float(((fo > 0).float() == fp).float().mean())
+    print(f"linear residual: weights {w.tolist()}, fresh accuracy {acc:.3f} (env reward alone {env_only:.3f}), "
+          f"epochs {len(hist['loss'])}")
+    assert (w < 0).all() and float(w[0]) < float(w[1:].min())  # the distance term weighs most, as the teacher's
+    torch.testing.assert_close(w, true_w, atol=0.1, rtol=0.35)  # got [-1.76, -0.30, -0.26]
+    assert acc >= 0.94 and acc > env_only + 0.2  # got 0.956 (the env reward alone: 0.690)
+
+
+def test_residual_relabel_adds_the_kept_env_reward_and_needs_it() -> None:
+    model = RewardModel(k=5, compliance=True, net="linear", generator=torch.Generator().manual_seed(33))
+    td = _transitions(6, 34)
+    env_r = torch.linspace(-1, 1, 6).unsqueeze(-1)
+    td.set((NEXT, ENV_REWARD), env_r)
+    out = relabel_buffer(td.clone(), model, residual=True)
+    want = model.predict(model.features(td)).unsqueeze(-1) + env_r
+    torch.testing.assert_close(out[NEXT, REWARD], want)
+    with pytest.raises(KeyError, match="env_reward"):
+        relabel_buffer(td.exclude((NEXT, ENV_REWARD)), model, residual=True)
+    with pytest.raises(ValueError, match="exclusive"):
+        RewardRelabel(model, terminal=(10.0, -20.0), residual=True)
+    with pytest.raises(ValueError, match=r"net='linear'.*linear needs compliance=True"):
+        RewardModel(net="linear")
+    with pytest.raises(ValueError, match="feature_dim=60, this model has 57"):  # another input layout
+        RewardModel(k=5).load_state_dict(model.state_dict())
+    assert torch.equal(RewardModel.from_state_dict(model.state_dict()).predict(model.features(td)),
+                       model.predict(model.features(td)))

@@ -50,7 +50,10 @@ def test_pipeline_pretrains_then_fine_tunes_on_labels_and_resumes(tmp_path, monk
     assert [int(r["iteration"]) for r in rows] == list(range(1, 21))
     labelled = [(int(r["iteration"]), int(float(r["rlhf_labels"]))) for r in rows if r.get("rlhf_labels")]
     assert [n for _, n in labelled] == [20, 40, 60]  # three rounds, then max_feedback stops them
-    assert all(0.0 <= float(r["rlhf_oracle_agreement"]) <= 1.0 for r in rows if r.get("rlhf_oracle_agreement"))
+    agreement = [float(r["rlhf_oracle_agreement"]) for r in rows if r.get("rlhf_oracle_agreement")]
+    env_only = [float(r["rlhf_env_agreement"]) for r in rows if r.get("rlhf_env_agreement")]
+    print("tiny pipeline oracle agreement per round:", agreement, "env reward alone:", env_only)
+    assert len(agreement) == len(env_only) == 3 and agreement[-1] >= 0.9  # got 0.925 (the env reward alone: 0.93)
     with sqlite3.connect(run / "labels.sqlite") as db:
         assert db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
         n_labels = db.execute("SELECT COUNT(*) FROM labels").fetchone()[0]
@@ -76,16 +79,30 @@ def _feedback_and_buffer(tmp_path, frames: int, *extra: str):
     return feedback, buffer
 
 
-def test_feedback_round_relabels_the_whole_buffer_and_nothing_else(tmp_path) -> None:
-    feedback, buffer = _feedback_and_buffer(tmp_path, 160, "algo.seed_frames=120")  # 4 batches of 40 frames
+PAPER_REWARD = ("algo.learned_reward=all", "algo.reward_inputs=raw", "algo.reward_net=mlp")  # B-Pref's MLP replacing it
+
+
+def _expected_reward(feedback: PreferenceFeedback, td) -> torch.Tensor:
+    """What the buffer should hold after relabelling: the model's reward (+ the kept env reward when residual)."""
+    predicted = feedback.model.predict(feedback.model.features(td, action_frame="executed"))
+    return predicted + td["next", keys.ENV_REWARD].squeeze(-1) if feedback.residual else predicted
+
+
+@pytest.mark.parametrize("reward", ["residual", "all"])
+def test_feedback_round_relabels_the_whole_buffer_and_nothing_else(tmp_path, reward) -> None:
+    """experiment=navidiff's residual reward (env reward + 3 weights on the compliance inputs) and the paper's
+    reading (B-Pref's MLP on the raw inputs replacing the env reward)."""
+    extra = PAPER_REWARD if reward == "all" else ()
+    feedback, buffer = _feedback_and_buffer(tmp_path, 160, "algo.seed_frames=120", *extra)  # 4 batches of 40 frames
+    assert feedback.residual == (reward == "residual")
     before = buffer[:].clone()
+    torch.testing.assert_close(before["next", keys.ENV_REWARD], before["next", keys.REWARD])  # kept beside it
     stats = feedback.maybe_update(160, buffer)
     assert stats["rlhf_labels"] == 20 and feedback.trained
     for name in ("rlhf_success_share", "rlhf_collision_share"):  # of the 40 compared segments
         assert 0.0 <= stats[name] <= 1.0 and abs(40 * stats[name] - round(40 * stats[name])) < 1e-5
     after = buffer[:]
-    predicted = feedback.model.predict(features_from_td(after, 5, False, action_frame="executed"))
-    torch.testing.assert_close(after["next", keys.REWARD].squeeze(-1), predicted)
+    torch.testing.assert_close(after["next", keys.REWARD].squeeze(-1), _expected_reward(feedback, after))
     assert not torch.equal(after["next", keys.REWARD], before["next", keys.REWARD])
     for key in before.keys(True, True):
         if key != ("next", keys.REWARD):
@@ -96,19 +113,20 @@ def test_feedback_round_relabels_the_whole_buffer_and_nothing_else(tmp_path) -> 
 def test_social_learned_reward_keeps_the_env_outcome_on_terminal_steps(tmp_path) -> None:
     """algo.learned_reward=social: after a fitted round every success / collision step of the buffer holds
     the env's +10 / -20 (env.reward), every other step the model's reward; new batches likewise."""
-    feedback, buffer = _feedback_and_buffer(tmp_path, 160, "algo.seed_frames=120", "algo.learned_reward=social")
+    feedback, buffer = _feedback_and_buffer(tmp_path, 160, "algo.seed_frames=120", *PAPER_REWARD,
+                                            "algo.learned_reward=social")
     assert feedback.maybe_update(160, buffer)["rlhf_fitted"] == 1.0
     after = buffer[:]
     event = after["next", keys.EVENT]
     reward = after["next", keys.REWARD].squeeze(-1)
-    predicted = feedback.model.predict(features_from_td(after, 5, False, action_frame="executed"))
+    predicted = _expected_reward(feedback, after)
     success, collision = event == keys.EVENT_SUCCESS, event == keys.EVENT_COLLISION
     assert collision.any()  # the tiny env's random-ish policy collides
     assert (reward[success] == 10.0).all() and (reward[collision] == -20.0).all()
     other = ~(success | collision)
     torch.testing.assert_close(reward[other], predicted[other])
     assert predicted.abs().max() < 1.0  # the model's own range could not carry the outcomes
-    with pytest.raises(ValueError, match=r"algo.learned_reward='terminal': allowed: all, social"):
+    with pytest.raises(ValueError, match=r"algo.learned_reward='terminal': allowed: all, social, residual"):
         PreferenceFeedback(_cfg(f"run_dir={tmp_path}", "algo.learned_reward=terminal"))
     feedback.store.close()
 
@@ -162,8 +180,7 @@ def test_human_teacher_rounds_relabel_only_with_a_fitted_model(tmp_path, monkeyp
     else:
         stats = feedback.maybe_update(160, buffer)
         assert feedback.trained and stats["rlhf_fitted"] == 1.0 and stats["rlhf_new_labels"] == answers
-        predicted = feedback.model.predict(features_from_td(buffer[:], 5, False, action_frame="executed"))
-        torch.testing.assert_close(buffer[:]["next", keys.REWARD].squeeze(-1), predicted)
+        torch.testing.assert_close(buffer[:]["next", keys.REWARD].squeeze(-1), _expected_reward(feedback, buffer[:]))
     feedback.store.close()
 
 
@@ -283,3 +300,20 @@ def test_pretrained_policy_is_the_first_best_candidate(tmp_path, monkeypatch, la
             assert match and torch.equal(mine[match[0]], v), k
         last = load_checkpoint(run / "checkpoint.pt")["actor"]
         assert any(not torch.equal(last[k], pre[k]) for k in pre)  # while SAC did move the actor
+
+
+def test_labels_teach_what_the_env_reward_does_not(tmp_path) -> None:
+    """Three feedback rounds of 100 oracle labels on the tiny env (experiment=navidiff's residual reward, its
+    reward-fit budget), with a teacher who minds speed and distance 5x more than navidiff-pref-v1 (so that the
+    env reward alone often ranks pairs against the teacher): the learned reward must agree with the oracle on
+    fresh pairs above what the env reward alone does."""
+    feedback, buffer = _feedback_and_buffer(
+        tmp_path, 600, "algo.seed_frames=200", "algo.num_interact=200", "algo.queries_per_round=100",
+        "algo.max_feedback=300", "algo.reward_epochs=200", "preference_reward.w_speed=5.0", "preference_reward.w_dist=50.0")
+    rounds = [feedback.maybe_update(f, buffer) for f in (200, 400, 600)]
+    assert [r["rlhf_labels"] for r in rounds] == [100, 200, 300]
+    torch.manual_seed(0)
+    learned, env_only = feedback.agreements(pairs=500)
+    print(f"residual: oracle agreement {learned:.3f}, env reward alone {env_only:.3f}")
+    assert learned >= 0.87 and learned >= env_only + 0.04  # got 0.893 and 0.827
+    feedback.store.close()

@@ -15,6 +15,7 @@ from navidiff.rlhf.teachers import (
     SocialRewardConfig,
     Teacher,
     make_teacher,
+    preference_terms,
     social_reward,
     uniform_queries,
 )
@@ -169,3 +170,29 @@ def test_social_reward_weights_and_radius() -> None:
     no_abs = seg.exclude(ABSORBING)
     standing = social_reward(no_abs, SocialRewardConfig(w_dist=0.0))[0, 1].item()
     assert standing == pytest.approx(5.0 - 0.25 * 1.0)  # speed term only: no heading, no side
+
+
+@pytest.mark.parametrize("side,wrong", [(1.0, 1), (-1.0, 0)])
+def test_compliance_inputs_are_the_teachers_terms(side: float, wrong: int) -> None:
+    """reward_features(..., compliance=True) ends with the step's [dist, speed / v_pref, side] of
+    `preference_terms` (hand values of tiny_segment), 0 on the absorbing step, whatever frame the action is in."""
+    from navidiff.rlhf.reward_model import feature_layout, reward_features
+
+    seg = tiny_segment(side)
+    args = [seg.get(k) for k in (keys.ROBOT_STATE, keys.AGENTS, keys.AGENT_MASK, keys.AGENT_IS_STATIC,
+                                 keys.PREFERENCE, keys.ACTION)]
+    f = reward_features(*args, absorbing=seg.get(ABSORBING), compliance=True)
+    got = f[..., feature_layout(5, True)["compliance"]]
+    gap = math.hypot(1.0, 0.5) - 0.6
+    torch.testing.assert_close(got[0, 0], torch.tensor([0.8 - gap, 0.5, float(wrong)]))
+    assert torch.equal(got[0, 1], torch.zeros(3))
+    # the goal lies along +x here, so the robot-centric action is the world one: rotate the goal instead
+    robot = args[0].clone()
+    robot[..., 5:7] = torch.tensor([0.0, 5.0])  # goal straight up: robot frame +x = world +y
+    world = args[5]
+    robot_frame = torch.stack([world[..., 1], -world[..., 0]], dim=-1)
+    a = reward_features(robot, *args[1:5], world, compliance=True)
+    b = reward_features(robot, *args[1:5], robot_frame, action_frame="robot", compliance=True)
+    torch.testing.assert_close(a, b)
+    dist, speed, n_wrong = preference_terms(args[0], args[1], args[2] & ~args[3], args[4], world)
+    torch.testing.assert_close(a[..., -3:], torch.stack([dist, speed, n_wrong.float()], -1))

@@ -20,7 +20,7 @@ queries_per_round: 100  # labelled pairs per round (PEBBLE reward_batch)
 max_feedback: 300  # total labels; rounds stop after this many (PEBBLE max_feedback)
 query_selection: disagreement  # uniform | disagreement (top ensemble std of P(right better) among candidates)
 candidate_factor: 10  # disagreement: candidates = candidate_factor x queries_per_round (PEBBLE large_batch)
-learned_reward: all  # all: the reward model replaces the env reward on every step (the paper's r_psi) | social: success / collision steps keep the env's outcome reward (env.reward), the model learns the rest (issue 15: its tanh range cannot carry +10 / -20)
+learned_reward: all  # all: the reward model replaces the env reward on every step (the paper's r_psi) | social: success / collision steps keep the env's outcome reward (env.reward), the model learns the rest (issue 15: its tanh range cannot carry +10 / -20) | residual: reward = env reward + model (the model learns only what the teacher adds; it starts at 0)
 teacher: oracle  # oracle | mistake | noisy | skip | myopic | equal (B-Pref) | human (labels from the label store)
 label_store: ${run_dir}/labels.sqlite  # SQLite (WAL) file of segments, queries and labels
 human_wait_s: 0.0  # teacher=human: seconds to wait for answers each round (0: use whatever is labelled)
@@ -30,3 +30,7 @@ reward_k_nearest: 5  # nearest humans in the reward model's fixed-size features
 reward_epochs: 50  # max epochs per round (B-Pref reward_update 200); early stop on held-out accuracy
 reward_batch: 128  # pairs per reward-model step (B-Pref train_batch_size)
 reward_lr: 3.0e-4  # reward-model Adam learning rate (B-Pref)
+reward_inputs: raw  # raw: robot, k nearest humans, static obstacle, preference, action, absorbing flag | compliance: also the step's gap short of the preferred distance, speed deviation and wrong-side passes (navidiff.rlhf.reward_model)
+reward_net: mlp  # mlp: B-Pref's gen_net (3 x 256, tanh output) | linear: 3 weights on the compliance inputs only (needs reward_inputs=compliance; docs/training.md § Learned reward)
+reward_target_acc: 0.97  # a fit stops once held-out accuracy exceeds this (B-Pref 0.97; 1.0 = never)
+reward_patience: 10  # ... or after this many epochs without a better held-out accuracy

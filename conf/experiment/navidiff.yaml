@@ -27,6 +27,17 @@ algo:  # the RLHF + SAC stage (conf/algo/rlhf.yaml; the PPO values above apply t
   q_reads_preference: true  # each Q-network reads the preference
   num_envs: 32  # envs stepped together by the SAC collector
   total_frames: 32000  # frames of RLHF + SAC fine-tuning (3 feedback rounds x 100 labels at the rlhf.yaml schedule)
+  # the learned reward (docs/training.md § Learned reward; the paper's reading, B-Pref's MLP replacing the env reward:
+  # algo.learned_reward=all algo.reward_inputs=raw algo.reward_net=mlp algo.reward_lr=3e-4 algo.reward_epochs=50
+  # algo.reward_target_acc=0.97 algo.reward_patience=10): on the seed-0 PPO policy's data, 300 oracle labels gave it
+  # 0.78 agreement with the teacher on fresh pairs, below the env reward alone (0.89); this one 0.975
+  learned_reward: residual  # reward = env reward + the model: the model learns only what the teacher adds
+  reward_inputs: compliance  # the step's gap shortfall, speed deviation and wrong-side passes in the features
+  reward_net: linear  # 3 weights on those: how much the teacher minds each, on the env reward's scale
+  reward_lr: 1.0e-2  # 3 weights from 0: a larger step than the MLP's 3e-4
+  reward_epochs: 200  # at most (B-Pref's reward_update)
+  reward_target_acc: 1.0  # no stop on accuracy (with the env reward in the logit, held-out accuracy starts near 1)
+  reward_patience: 30  # epochs without a better held-out accuracy
 env:  # per-episode preferences so that I_C varies and the teachers' preference terms matter
   preference:  # drawn per episode (conf/env/navistar.yaml documents the fields)
     social_distance_range: [0.2, 0.6]  # m

@@ -18,6 +18,7 @@ HIST = "hist"  # sub-TensorDict holding the last T frames: ("hist", key) -> (B, 
 # --- env bookkeeping written every step ----------------------------------------------------------
 ACTION = "action"  # (B, 2) robot command (vx, vy) holonomic or (v, omega) unicycle
 REWARD = "reward"  # (B, 1)
+ENV_REWARD = "env_reward"  # (B, 1) under "next": the env's reward, kept by RLHF when "reward" is relabelled
 DONE = "done"  # (B, 1) bool
 TERMINATED = "terminated"  # (B, 1) bool
 TRUNCATED = "truncated"  # (B, 1) bool

@@ -27,9 +27,10 @@ from torch import Tensor, nn
 from torchrl.envs.transforms import Transform
 
 from navidiff.envs.transforms import ROBOT_RC_DIM, robot_centric
+from navidiff.rlhf.teachers import preference_terms
 from navidiff.keys import (
-    ACTION, AGENT_IS_STATIC, AGENT_MASK, AGENTS, EVENT, EVENT_COLLISION, EVENT_SUCCESS, NEXT, PREFERENCE, REWARD,
-    ROBOT_STATE,
+    ACTION, AGENT_IS_STATIC, AGENT_MASK, AGENTS, ENV_REWARD, EVENT, EVENT_COLLISION, EVENT_SUCCESS, NEXT, PREFERENCE,
+    REWARD, ROBOT_STATE,
 )
 
 __all__ = [
@@ -45,15 +46,19 @@ ACTION_SOURCES = (*ACTION_FRAMES, "executed")
 _SLOT = 7  # per neighbour: [px', py', vx', vy', radius, gap, present]
 
 
-def reward_feature_dim(k: int = 5) -> int:
-    """Width F of `reward_features`: robot 9 + (k humans + 1 static) x 7 + preference 3 + action 2 + flag 1."""
-    return ROBOT_RC_DIM + (k + 1) * _SLOT + 3 + 2 + 1
+COMPLIANCE_SIDE_RADIUS = 1.5  # m: humans within this centre distance count as being passed (the teachers' default)
 
 
-def feature_layout(k: int = 5) -> dict[str, slice]:
+def reward_feature_dim(k: int = 5, compliance: bool = False) -> int:
+    """Width F of `reward_features`: robot 9 + (k humans + 1 static) x 7 + preference 3 + action 2 + flag 1
+    (+ 3 compliance inputs)."""
+    return ROBOT_RC_DIM + (k + 1) * _SLOT + 3 + 2 + 1 + (3 if compliance else 0)
+
+
+def feature_layout(k: int = 5, compliance: bool = False) -> dict[str, slice]:
     """Where each part sits in the last dim of `reward_features` (``humans`` holds k slots of 7)."""
     sizes = {"robot": ROBOT_RC_DIM, "humans": k * _SLOT, "static": _SLOT, "preference": 3, "action": 2,
-             "absorbing": 1}
+             "absorbing": 1, **({"compliance": 3} if compliance else {})}
     ends = list(itertools.accumulate(sizes.values()))
     return {name: slice(end - size, end) for (name, size), end in zip(sizes.items(), ends)}
 
@@ -77,6 +82,7 @@ def _nearest(agents_rc: Tensor, candidate: Tensor, k: int) -> Tensor:
 def reward_features(
     robot_state: Tensor, agents: Tensor, mask: Tensor, is_static: Tensor, preference: Tensor, action: Tensor,
     absorbing: Tensor | None = None, k: int = 5, use_heading: bool = True, action_frame: str = "world",
+    compliance: bool = False,
 ) -> Tensor:
     """Fixed-size reward-model input of one step, on any leading dims ``...``.
 
@@ -87,12 +93,17 @@ def reward_features(
             ("world", or "robot" = the robot-centric frame, +x towards the goal, left unrotated).
         absorbing: (...) bool, None = no absorbing steps.
         k: number of human slots; use_heading: as in `robot_centric` (False for holonomic robots).
+        compliance: also the step's three preference quantities (`navidiff.rlhf.teachers.preference_terms`:
+            the gap short of the preferred social distance in m, the speed's deviation from the preferred
+            one over ``v_pref``, the humans within 1.5 m ahead passed on the wrong side), 0 on absorbing
+            steps: the basis of what the preference is about, so the model need not discover it.
 
     Returns:
         (..., `reward_feature_dim(k)`) laid out as `feature_layout(k)`: ``robot_rc`` (9); k human slots and
         one static-obstacle slot of ``[px', py', vx', vy', radius, gap, present]`` (robot-centric,
         gap = centre distance - radius sum, nearest first by gap, absent slots zero); preference (3);
-        the robot-centric action divided by ``v_pref`` (2); the absorbing flag (1). Padded agents
+        the robot-centric action divided by ``v_pref`` (2); the absorbing flag (1); with ``compliance``
+        the three quantities above (3). Padded agents
         (mask False) never enter, whatever their values; the order of agents does not matter
         (up to exact ties in gap).
     """
@@ -106,23 +117,32 @@ def reward_features(
     humans = _nearest(agents_rc, mask & ~is_static, k).flatten(-2)
     static = _nearest(agents_rc, mask & is_static, 1).flatten(-2)
     action = action.to(dtype)
+    to_goal = robot_state[..., 5:7] - robot_state[..., 0:2]
+    rot = torch.atan2(to_goal[..., 1], to_goal[..., 0])
+    c, s = torch.cos(rot), torch.sin(rot)
+    ax, ay = action[..., 0], action[..., 1]
     if action_frame == "world":
-        to_goal = robot_state[..., 5:7] - robot_state[..., 0:2]
-        rot = torch.atan2(to_goal[..., 1], to_goal[..., 0])
-        c, s = torch.cos(rot), torch.sin(rot)
-        ax, ay = action[..., 0], action[..., 1]
-        action = torch.stack((ax * c + ay * s, ay * c - ax * s), dim=-1)
-    action = action / robot_state[..., 7:8].clamp_min(1e-6)
+        world, action = action, torch.stack((ax * c + ay * s, ay * c - ax * s), dim=-1)
+    else:
+        world = torch.stack((ax * c - ay * s, ax * s + ay * c), dim=-1)
+    v_pref = robot_state[..., 7:8].clamp_min(1e-6)
+    action = action / v_pref
     if absorbing is None:
         flag = torch.zeros_like(robot_state[..., :1])
     else:
         flag = absorbing.to(dtype).unsqueeze(-1)
-    return torch.cat([robot_rc, humans, static, preference.to(dtype), action, flag], dim=-1)
+    parts = [robot_rc, humans, static, preference.to(dtype), action, flag]
+    if compliance:
+        dist, speed, side = preference_terms(robot_state, agents, mask & ~is_static, preference.to(dtype), world,
+                                             COMPLIANCE_SIDE_RADIUS)
+        terms = torch.stack([dist, speed / v_pref[..., 0], side.to(dtype)], dim=-1)
+        parts.append(terms * (1.0 - flag))
+    return torch.cat(parts, dim=-1)
 
 
 def features_from_td(
     td: TensorDictBase, k: int = 5, use_heading: bool = True, action_key: Any = ACTION,
-    action_frame: str = "world", next_td: TensorDictBase | None = None,
+    action_frame: str = "world", next_td: TensorDictBase | None = None, compliance: bool = False,
 ) -> Tensor:
     """`reward_features` of the root keys of ``td``: segments (S, H) or transitions (B,).
 
@@ -143,7 +163,7 @@ def features_from_td(
         action = td.get(action_key)
     robot, agents, mask, is_static, pref = (td.get(key) for key in state)
     return reward_features(robot, agents, mask, is_static, pref, action, td.get(ABSORBING, None),
-                           k=k, use_heading=use_heading, action_frame=action_frame)
+                           k=k, use_heading=use_heading, action_frame=action_frame, compliance=compliance)
 
 
 class RewardEnsemble(nn.Module):
@@ -158,6 +178,8 @@ class RewardEnsemble(nn.Module):
     ) -> None:
         super().__init__()
         def mlp() -> nn.Sequential:
+            if layers == 0:  # linear in the features, unbounded (`RewardModel` net="linear")
+                return nn.Sequential(nn.Linear(in_dim, 1, bias=False))
             dims = [in_dim] + [hidden] * layers
             body = [m for a, b in zip(dims[:-1], dims[1:]) for m in (nn.Linear(a, b), nn.LeakyReLU())]
             return nn.Sequential(*body, nn.Linear(hidden, 1), nn.Tanh())
@@ -166,7 +188,8 @@ class RewardEnsemble(nn.Module):
             for lin in (m for m in self.modules() if isinstance(m, nn.Linear)):
                 bound = 1.0 / math.sqrt(lin.in_features)
                 nn.init.uniform_(lin.weight, -bound, bound, generator=generator)
-                nn.init.uniform_(lin.bias, -bound, bound, generator=generator)
+                if lin.bias is not None:
+                    nn.init.uniform_(lin.bias, -bound, bound, generator=generator)
 
     def forward(self, features: Tensor) -> Tensor:
         return torch.stack([m(features).squeeze(-1) for m in self.members], dim=-1)
@@ -176,19 +199,21 @@ class RewardEnsemble(nn.Module):
         return self(features).mean(-1)
 
 
-def bt_loss(r_left: Tensor, r_right: Tensor, pref: Tensor) -> Tensor:
+def bt_loss(r_left: Tensor, r_right: Tensor, pref: Tensor, offset: Tensor | None = None) -> Tensor:
     """Bradley-Terry cross-entropy on segment returns, mean over pairs.
 
     ``r_left`` / ``r_right``: per-step rewards (P, H) (summed over H) or returns (P,); ``pref`` (P,)
     in [0, 1]. Loss = -[(1-pref) log sigmoid(R_l - R_r) + pref log sigmoid(R_r - R_l)]. Absorbing
     steps are summed like any other: their features carry the flag, so the model can learn
-    their value rather than the loss hiding them.
+    their value rather than the loss hiding them. ``offset`` (P,): a known part of ``R_r - R_l``
+    added to the logit (the env-return difference when the model learns a residual on the env reward).
     """
     if r_left.ndim == pref.ndim + 1:
         r_left, r_right = r_left.sum(-1), r_right.sum(-1)
     if r_left.shape != pref.shape or r_right.shape != pref.shape:
         raise ValueError(f"bt_loss: returns {tuple(r_left.shape)}/{tuple(r_right.shape)} vs pref {tuple(pref.shape)}")
-    return F.binary_cross_entropy_with_logits(r_right - r_left, pref.to(r_left.dtype))
+    logit = r_right - r_left if offset is None else r_right - r_left + offset.to(r_left.dtype)
+    return F.binary_cross_entropy_with_logits(logit, pref.to(r_left.dtype))
 
 
 def _acc_counts(r_left: Tensor, r_right: Tensor, pref: Tensor) -> tuple[float, int]:
@@ -198,24 +223,42 @@ def _acc_counts(r_left: Tensor, r_right: Tensor, pref: Tensor) -> tuple[float, i
     return float(correct.sum()), int(keep.sum())
 
 
+NETS = ("mlp", "linear")  # RewardModel net: B-Pref's gen_net | weights on the compliance inputs only
+
+
 class RewardModel:
     """Ensemble + Adam + feature config of the learned reward (one feedback loop's state).
 
     Not an ``nn.Module`` (its `train` is the fitting loop); ``self.ensemble`` is the module.
-    ``feature_dim`` defaults to `reward_feature_dim(k)`; pass it to train on other features.
+    ``feature_dim`` defaults to `reward_feature_dim(k, compliance)`; pass it to train on other features.
+    ``net="linear"`` (needs ``compliance``): each member is ``w . [dist, speed, side]`` of the step's
+    compliance inputs (3 weights, no bias, unbounded) -- how much the teacher minds each preference
+    term, on the scale of the other reward; ``zero_output``: every member starts at reward 0.
     """
 
     def __init__(
         self, feature_dim: int | None = None, *, k: int = 5, use_heading: bool = True, members: int = 3,
-        hidden: int = 256, lr: float = 3e-4, generator: torch.Generator | None = None,
+        hidden: int = 256, lr: float = 3e-4, generator: torch.Generator | None = None, compliance: bool = False,
+        zero_output: bool = False, net: str = "mlp",
     ) -> None:
         for name, value in (("k", k), ("members", members), ("hidden", hidden)):
             if value < 1:
                 raise ValueError(f"RewardModel {name}={value}: must be >= 1")
-        dim = reward_feature_dim(k) if feature_dim is None else int(feature_dim)
+        if net not in NETS or (net == "linear" and not compliance):
+            raise ValueError(f"RewardModel net={net!r}: allowed: {', '.join(NETS)} (linear needs compliance=True)")
+        dim = reward_feature_dim(k, compliance) if feature_dim is None else int(feature_dim)
         self.config = {"feature_dim": dim, "k": k, "use_heading": use_heading, "members": members,
-                       "hidden": hidden, "lr": lr}
-        self.ensemble = RewardEnsemble(dim, members, hidden, generator=generator)
+                       "hidden": hidden, "lr": lr, "compliance": compliance, "net": net}
+        self._inputs = feature_layout(k, True)["compliance"] if net == "linear" else slice(None)
+        self.ensemble = RewardEnsemble(3 if net == "linear" else dim, members, hidden,
+                                       layers=0 if net == "linear" else 3, generator=generator)
+        if zero_output:  # every member starts at reward 0 (a residual on the env reward starts as the env reward)
+            with torch.no_grad():
+                for member in self.ensemble.members:
+                    last = [m for m in member if isinstance(m, nn.Linear)][-1]
+                    last.weight.zero_()
+                    if last.bias is not None:
+                        last.bias.zero_()
         self.optimizer = torch.optim.Adam(self.ensemble.parameters(), lr=lr)
 
     # --- inference --------------------------------------------------------------------------------
@@ -224,13 +267,14 @@ class RewardModel:
         next_td: TensorDictBase | None = None,
     ) -> Tensor:
         """`features_from_td` with this model's ``k`` and ``use_heading``."""
-        return features_from_td(td, self.config["k"], self.config["use_heading"], action_key, action_frame, next_td)
+        return features_from_td(td, self.config["k"], self.config["use_heading"], action_key, action_frame, next_td,
+                                self.config.get("compliance", False))
 
     def _check(self, feats: Tensor) -> Tensor:
         if feats.shape[-1] != self.config["feature_dim"]:
             raise ValueError(f"features have width {feats.shape[-1]}; the model expects {self.config['feature_dim']}")
         param = next(self.ensemble.parameters())
-        return feats.to(param.device, param.dtype)
+        return feats[..., self._inputs].to(param.device, param.dtype)
 
     @torch.no_grad()
     def predict(self, feats: Tensor) -> Tensor:
@@ -242,27 +286,36 @@ class RewardModel:
         """Per-member segment returns (P, members) of (P, H, F) features."""
         return self.ensemble(self._check(left)).sum(-2), self.ensemble(self._check(right)).sum(-2)
 
-    def accuracy(self, left: Tensor, right: Tensor, prefs: Tensor) -> float:
-        """Share of non-equal labels whose better segment has the higher ensemble-mean return (nan if none)."""
-        r_l, r_r = self._returns(left, right)
-        correct, count = _acc_counts(r_l.mean(-1), r_r.mean(-1), prefs.to(r_l.device))
+    def accuracy(self, left: Tensor, right: Tensor, prefs: Tensor, offset: Tensor | None = None) -> float:
+        """Share of non-equal labels whose better segment has the higher ensemble-mean return (nan if none);
+        ``offset`` as in `bt_loss`."""
+        return self._accuracy(self._check(left), self._check(right), prefs, offset)
+
+    @torch.no_grad()
+    def _accuracy(self, left: Tensor, right: Tensor, prefs: Tensor, offset: Tensor | None) -> float:
+        """`accuracy` of ensemble inputs (`_check`-ed features)."""
+        r_l, r_r = self.ensemble(left).sum(-2), self.ensemble(right).sum(-2)
+        r_r = r_r.mean(-1) if offset is None else r_r.mean(-1) + offset.to(r_r.device, r_r.dtype)
+        correct, count = _acc_counts(r_l.mean(-1), r_r, prefs.to(r_l.device))
         return correct / count if count else math.nan
 
-    def disagreement(self, left: Tensor, right: Tensor) -> Tensor:
-        """(P,) std over members (population std, as B-Pref's ``np.std``) of P(right better)."""
+    def disagreement(self, left: Tensor, right: Tensor, offset: Tensor | None = None) -> Tensor:
+        """(P,) std over members (population std, as B-Pref's ``np.std``) of P(right better); ``offset`` as
+        in `bt_loss` (it shifts every member's logit alike, so it moves the std only through the sigmoid)."""
         r_l, r_r = self._returns(left, right)
-        return torch.sigmoid(r_r - r_l).std(dim=-1, correction=0)
+        logit = r_r - r_l if offset is None else r_r - r_l + offset.to(r_r.device, r_r.dtype).unsqueeze(-1)
+        return torch.sigmoid(logit).std(dim=-1, correction=0)
 
-    def select_by_disagreement(self, left: Tensor, right: Tensor, count: int) -> Tensor:
+    def select_by_disagreement(self, left: Tensor, right: Tensor, count: int, offset: Tensor | None = None) -> Tensor:
         """Indices (count,) of the most disputed pairs, most disputed first (B-Pref ``feed_type`` 1)."""
-        d = self.disagreement(left, right)
+        d = self.disagreement(left, right, offset)
         return torch.topk(d, min(int(count), d.shape[0])).indices
 
     # --- training ---------------------------------------------------------------------------------
     def train(
         self, left: Tensor, right: Tensor, prefs: Tensor, epochs: int = 200, batch: int = 128,
         generator: torch.Generator | None = None, val_fraction: float = 0.1, patience: int = 10,
-        target_acc: float = 0.97,
+        target_acc: float = 0.97, offset: Tensor | None = None,
     ) -> dict[str, Any]:
         """Fits the ensemble on labelled pairs; keeps the weights of the best held-out epoch.
 
@@ -274,6 +327,8 @@ class RewardModel:
             val_fraction: share of pairs held out for early stopping (0: use training accuracy).
             patience, target_acc: stop once the score exceeds ``target_acc`` or has not improved for
                 ``patience`` epochs.
+            offset: (P,) known part of each pair's return difference (right - left), as in `bt_loss`;
+                None = 0 (the model carries the whole reward).
 
         Returns:
             ``{"loss", "train_acc", "val_acc"}`` per-epoch lists (loss summed over members, mean over
@@ -282,6 +337,9 @@ class RewardModel:
         """
         left, right = self._check(left), self._check(right)
         prefs = prefs.to(left.device, left.dtype)
+        offset = torch.zeros_like(prefs) if offset is None else offset.to(left.device, left.dtype)
+        if offset.shape != prefs.shape:
+            raise ValueError(f"train: offset {tuple(offset.shape)} must match prefs {tuple(prefs.shape)}")
         if not (left.shape == right.shape and left.ndim == 3 and prefs.shape == left.shape[:1]):
             raise ValueError(f"train: left/right (P, H, F), prefs (P,); got {tuple(left.shape)}, "
                              f"{tuple(right.shape)}, {tuple(prefs.shape)}")
@@ -308,9 +366,9 @@ class RewardModel:
                     idx = order[start:start + batch].to(left.device)
                     r = member(torch.cat([left[idx], right[idx]])).squeeze(-1).sum(-1)
                     r_l, r_r = r.chunk(2)
-                    member_loss = bt_loss(r_l, r_r, prefs[idx])
+                    member_loss = bt_loss(r_l, r_r, prefs[idx], offset[idx])
                     loss = loss + member_loss
-                    c, m = _acc_counts(r_l.detach(), r_r.detach(), prefs[idx])
+                    c, m = _acc_counts(r_l.detach(), r_r.detach() + offset[idx], prefs[idx])
                     correct, counted = correct + c, counted + m
                     loss_sum += float(member_loss.detach()) * idx.numel()
                 self.optimizer.zero_grad()
@@ -318,7 +376,7 @@ class RewardModel:
                 self.optimizer.step()
             self.ensemble.eval()
             train_acc = correct / counted if counted else math.nan
-            val_acc = self.accuracy(left[val_idx], right[val_idx], prefs[val_idx]) if n_val else math.nan
+            val_acc = self._accuracy(left[val_idx], right[val_idx], prefs[val_idx], offset[val_idx]) if n_val else math.nan
             hist["loss"].append(loss_sum / train_idx.numel())
             hist["train_acc"].append(train_acc)
             hist["val_acc"].append(val_acc)
@@ -343,7 +401,7 @@ class RewardModel:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         for name, value in state["config"].items():
-            if name != "lr" and self.config.get(name) != value:
+            if name != "lr" and self.config.get(name, {"net": "mlp"}.get(name, False)) != value:
                 raise ValueError(
                     f"reward-model checkpoint has {name}={value!r}, this model has {self.config.get(name)!r}"
                 )
@@ -354,7 +412,8 @@ class RewardModel:
     def from_state_dict(cls, state: dict[str, Any]) -> RewardModel:
         cfg = state["config"]
         model = cls(cfg["feature_dim"], k=cfg["k"], use_heading=cfg["use_heading"], members=cfg["members"],
-                    hidden=cfg["hidden"], lr=cfg["lr"])
+                    hidden=cfg["hidden"], lr=cfg["lr"], compliance=cfg.get("compliance", False),
+                    net=cfg.get("net", "mlp"))
         model.load_state_dict(state)
         return model
 
@@ -368,20 +427,31 @@ class RewardRelabel(Transform):
     root ``ABSORBING``. In a `TransformedEnv` it runs after the inverse transforms, so behind
     `RobotCentricAction` it sees a world-frame ``ACTION`` while the stored one is robot-frame.
     `forward` (offline, or as a replay-buffer transform) relabels a batch of transitions.
+    ``residual``: the model is a correction to the env reward, read from ``("next", ENV_REWARD)``.
     """
 
     def __init__(self, model: RewardModel, action_key: Any = ACTION, action_frame: str = "world",
-                 terminal: tuple[float, float] | None = None) -> None:
+                 terminal: tuple[float, float] | None = None, residual: bool = False) -> None:
         if action_frame not in ACTION_SOURCES:
             raise ValueError(f"action_frame={action_frame!r}: allowed: {', '.join(ACTION_SOURCES)}")
+        if residual and terminal is not None:
+            raise ValueError("RewardRelabel: residual (env reward + model) and terminal (outcome steps keep the env's "
+                             "outcome) are exclusive")
         super().__init__(in_keys=[], out_keys=[])
         self.model, self.action_key, self.action_frame, self.terminal = model, action_key, action_frame, terminal
+        self.residual = residual
 
     def reward(self, td: TensorDictBase, next_td: TensorDictBase, like: Tensor | None) -> Tensor:
         """Ensemble mean of the step, shaped and typed as ``like`` (None: (..., 1)); with ``terminal`` =
         (success reward, collision penalty) the steps whose ``("next", EVENT)`` is a success / collision
-        get those instead (the env's outcome kept, the learned model for every other step)."""
+        get those instead (the env's outcome kept, the learned model for every other step); with
+        ``residual`` the env reward ``("next", ENV_REWARD)`` plus the model."""
         r = self.model.predict(self.model.features(td, self.action_key, self.action_frame, next_td))
+        if self.residual:
+            env_r = next_td.get(ENV_REWARD, None)
+            if env_r is None:
+                raise KeyError(f"RewardRelabel(residual=True) needs the env reward at ('next', {ENV_REWARD!r})")
+            r = r + env_r.reshape(r.shape).to(r.dtype)
         if self.terminal is not None:
             event = next_td.get(EVENT).reshape(r.shape)
             r = torch.where(event == EVENT_SUCCESS, self.terminal[0], torch.where(event == EVENT_COLLISION,
@@ -399,18 +469,18 @@ class RewardRelabel(Transform):
 
 def relabel_buffer(
     buffer_or_td: Any, model: RewardModel, chunk: int = 4096, action_key: Any = ACTION, action_frame: str = "world",
-    terminal: tuple[float, float] | None = None,
+    terminal: tuple[float, float] | None = None, residual: bool = False,
 ) -> Any:
     """Rewrites ``("next", REWARD)`` of every stored transition in place, ``chunk`` rows at a time.
 
     ``buffer_or_td``: a TensorDict with the transitions along dim 0, or a torchrl replay buffer on a
     tensor storage (its ``storage`` is read and written directly: no buffer transforms, no change
     to the cursor, the length or the sampler). Nothing but that reward changes. ``action_key`` and
-    ``action_frame`` and ``terminal`` as in `RewardRelabel`. Returns the input.
+    ``action_frame``, ``terminal`` and ``residual`` as in `RewardRelabel`. Returns the input.
     """
     if chunk < 1:
         raise ValueError(f"relabel_buffer chunk={chunk}: must be >= 1")
-    relabel, key = RewardRelabel(model, action_key, action_frame, terminal), (NEXT, REWARD)
+    relabel, key = RewardRelabel(model, action_key, action_frame, terminal, residual), (NEXT, REWARD)
     if isinstance(buffer_or_td, TensorDictBase):
         td = buffer_or_td
         for start in range(0, td.shape[0], chunk):

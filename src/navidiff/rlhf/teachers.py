@@ -26,6 +26,7 @@ __all__ = [
     "SocialRewardConfig",
     "Teacher",
     "make_teacher",
+    "preference_terms",
     "social_reward",
     "uniform_queries",
 ]
@@ -77,12 +78,26 @@ def social_reward(segment: TensorDictBase, cfg: SocialRewardConfig | None = None
         (..., H) reward.
     """
     cfg = cfg or SocialRewardConfig()
-    robot, agents = segment.get(keys.ROBOT_STATE), segment.get(keys.AGENTS)
     humans = segment.get(keys.AGENT_MASK) & ~segment.get(keys.AGENT_IS_STATIC)
-    pref, vel = segment.get(keys.PREFERENCE), segment.get(keys.ACTION)
     reward = segment.get(keys.REWARD).reshape(segment.batch_size)
     absorbing = segment.get(ABSORBING, None)
+    dist, speed, side = preference_terms(segment.get(keys.ROBOT_STATE), segment.get(keys.AGENTS), humans,
+                                         segment.get(keys.PREFERENCE), segment.get(keys.ACTION), cfg.side_radius)
+    side = side.to(reward.dtype)
+    r = reward - cfg.dt * (cfg.w_dist * dist + cfg.w_speed * speed + cfg.w_side * side)
+    return r if absorbing is None else torch.where(absorbing, 0.0, r)
 
+
+def preference_terms(
+    robot: Tensor, agents: Tensor, humans: Tensor, pref: Tensor, vel: Tensor, side_radius: float = 1.5,
+) -> tuple[Tensor, Tensor, Tensor]:
+    """The three per-step preference terms of `social_reward` (``dist``, ``speed``, ``side``), each (...).
+
+    Args:
+        robot: (..., 9) world-frame robot state before the step; agents: (..., N, 5); humans: (..., N)
+            bool, the real non-static agents; pref: (..., 3) ``[social_distance, passing_side,
+            speed_fraction]``; vel: (..., 2) the executed world-frame velocity; side_radius: m.
+    """
     rel = agents[..., 0:2] - robot[..., None, 0:2]  # (..., N, 2)
     centre = torch.linalg.vector_norm(rel, dim=-1)
     gap = (centre - agents[..., 4] - robot[..., None, 4]).masked_fill(~humans, float("inf")).amin(-1)
@@ -96,10 +111,8 @@ def social_reward(segment: TensorDictBase, cfg: SocialRewardConfig | None = None
     cross = heading[..., None, 0] * rel[..., 1] - heading[..., None, 1] * rel[..., 0]
     wrong = pref[..., None, 1] * cross < 0  # side 0 never matches
     moving = (speed_now > 1e-9).unsqueeze(-1)
-    side = (humans & moving & (centre < cfg.side_radius) & ahead & wrong).sum(-1).to(reward.dtype)
-
-    r = reward - cfg.dt * (cfg.w_dist * dist + cfg.w_speed * speed + cfg.w_side * side)
-    return r if absorbing is None else torch.where(absorbing, 0.0, r)
+    side = (humans & moving & (centre < side_radius) & ahead & wrong).sum(-1)
+    return dist, speed, side
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,8 @@
 
 Each round logs the number of labels, the model's held-out accuracy and its agreement with the
 oracle teacher on fresh pairs (``rlhf_oracle_agreement``: the share of fresh non-equal pairs where
-the learned reward prefers the segment the true social reward prefers).
+the learned reward prefers the segment the true social reward prefers; ``rlhf_env_agreement``: the
+same for the env reward alone, the bar the labels must clear).
 """
 from __future__ import annotations
 
@@ -35,24 +36,31 @@ from torchrl.data import ReplayBuffer
 
 from navidiff import keys
 from navidiff.rlhf.label_store import LabelStore
-from navidiff.rlhf.reward_model import RewardModel, RewardRelabel, features_from_td, relabel_buffer
-from navidiff.rlhf.segments import STATE_KEYS, episodes_from_rollout, sample_segments
+from navidiff.rlhf.reward_model import NETS, RewardModel, RewardRelabel, relabel_buffer
+from navidiff.rlhf.segments import ABSORBING, STATE_KEYS, episodes_from_rollout, sample_segments
 from navidiff.rlhf.teachers import SocialRewardConfig, make_teacher, social_reward
 
-__all__ = ["PreferenceFeedback", "check_rlhf", "run_rlhf"]
+__all__ = ["PreferenceFeedback", "check_rlhf", "run_rlhf", "window_keys"]
 
 SELECTIONS = ("uniform", "disagreement")
 _WINDOW_KEYS = (*STATE_KEYS, keys.EVENT)  # root and ("next", ...) keys the segment cutter needs
 
 
-LEARNED_REWARDS = ("all", "social")  # algo.learned_reward: what the reward model replaces
+def window_keys() -> tuple:
+    """The keys of a collected batch that `PreferenceFeedback.on_batch` keeps for cutting segments."""
+    return (*_WINDOW_KEYS, (keys.NEXT, keys.ROBOT_STATE), (keys.NEXT, keys.REWARD), (keys.NEXT, keys.DONE),
+            *[(keys.NEXT, k) for k in _WINDOW_KEYS])
+
+
+LEARNED_REWARDS = ("all", "social", "residual")  # algo.learned_reward: what the reward model replaces
+REWARD_INPUTS = ("raw", "compliance")  # algo.reward_inputs: the reward model's step features (navidiff.rlhf.reward_model)
 
 
 def check_rlhf(algo: DictConfig) -> None:
     """Start-up checks of the feedback fields of ``algo=rlhf``."""
     for name in ("segment_length", "seed_frames", "num_interact", "queries_per_round", "max_feedback",
                  "candidate_factor", "episode_fifo", "reward_members", "reward_k_nearest", "reward_epochs",
-                 "reward_batch"):
+                 "reward_batch", "reward_patience"):
         v = algo.get(name)
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise ValueError(f"algo.{name}={v!r}: must be an integer >= 1")
@@ -60,6 +68,12 @@ def check_rlhf(algo: DictConfig) -> None:
     if isinstance(pad, bool) or not isinstance(pad, int) or not 0 <= pad < algo.segment_length:
         raise ValueError(f"algo.segment_tail_pad={pad!r}: must be an integer in [0, segment_length - 1 = "
                          f"{algo.segment_length - 1}]")
+    if algo.get("reward_inputs", "raw") not in REWARD_INPUTS:
+        raise ValueError(f"algo.reward_inputs={algo.reward_inputs!r}: allowed: {', '.join(REWARD_INPUTS)}")
+    net = algo.get("reward_net", "mlp")
+    if net not in NETS or (net == "linear" and algo.get("reward_inputs", "raw") != "compliance"):
+        raise ValueError(f"algo.reward_net={net!r}: allowed: {', '.join(NETS)} (linear needs algo.reward_inputs="
+                         f"compliance, got {algo.get('reward_inputs', 'raw')!r})")
     if algo.get("learned_reward", "all") not in LEARNED_REWARDS:
         raise ValueError(f"algo.learned_reward={algo.learned_reward!r}: allowed: {', '.join(LEARNED_REWARDS)}")
     if algo.query_selection not in SELECTIONS:
@@ -68,6 +82,9 @@ def check_rlhf(algo: DictConfig) -> None:
         make_teacher(algo.teacher)  # raises naming the allowed presets
     if not algo.reward_lr > 0:
         raise ValueError(f"algo.reward_lr={algo.reward_lr!r}: must be > 0")
+    target = algo.get("reward_target_acc", 0.97)
+    if isinstance(target, bool) or not isinstance(target, (int, float)) or not 0 < target <= 1:
+        raise ValueError(f"algo.reward_target_acc={target!r}: must be a number in (0, 1] (1: never stop on it)")
 
 
 class PreferenceFeedback:
@@ -84,9 +101,12 @@ class PreferenceFeedback:
         Path(str(algo.label_store)).parent.mkdir(parents=True, exist_ok=True)
         self.store = LabelStore(str(algo.label_store))
         self.use_heading = str(cfg.env.robot.kinematics) == "unicycle"
+        self.residual = algo.get("learned_reward", "all") == "residual"  # reward = env reward + model
         self.model = RewardModel(k=int(algo.reward_k_nearest), use_heading=self.use_heading,
                                  members=int(algo.reward_members), lr=float(algo.reward_lr),
-                                 generator=torch.Generator().manual_seed(self.seed))
+                                 generator=torch.Generator().manual_seed(self.seed),
+                                 compliance=algo.get("reward_inputs", "raw") == "compliance",
+                                 zero_output=self.residual, net=str(algo.get("reward_net", "mlp")))
         self.gen = torch.Generator().manual_seed(self.seed + 7)
         self.window: list[TensorDictBase] = []
         self.window_steps = int(algo.episode_fifo) * int(cfg.env.time_limit / cfg.env.time_step) // int(algo.num_envs)
@@ -100,9 +120,9 @@ class PreferenceFeedback:
     # --- run_sac hooks -----------------------------------------------------------------------------
     def on_batch(self, batch: TensorDictBase) -> TensorDictBase:
         """Keeps the batch's steps for segment cutting; relabels its reward once a model exists."""
-        keep = batch.select(*_WINDOW_KEYS, (keys.NEXT, keys.ROBOT_STATE), (keys.NEXT, keys.REWARD),
-                            (keys.NEXT, keys.DONE), *[(keys.NEXT, k) for k in _WINDOW_KEYS]).clone()
+        keep = batch.select(*window_keys()).clone()
         self.window.append(keep)
+        batch.set((keys.NEXT, keys.ENV_REWARD), batch.get((keys.NEXT, keys.REWARD)).clone())  # before any relabel
         while sum(w.shape[-1] for w in self.window) - self.window[0].shape[-1] >= self.window_steps:
             self.window.pop(0)
         if self.trained:
@@ -132,7 +152,7 @@ class PreferenceFeedback:
                               f"--store {self.algo.label_store}", RuntimeWarning, stacklevel=2)
         stats = self._fit()
         if stats:  # a model was fitted on this round's labels: the buffer gets its rewards
-            relabel_buffer(buffer, self.model, action_frame="executed", terminal=self.terminal)
+            relabel_buffer(buffer, self.model, action_frame="executed", terminal=self.terminal, residual=self.residual)
         else:
             warnings.warn(f"feedback round {self.rounds}: {len(self.store.pairs()[2])} usable label(s) so far "
                           "(needs >= 2), no reward model fitted; the replay buffer and new batches keep "
@@ -140,7 +160,8 @@ class PreferenceFeedback:
                           RuntimeWarning, stacklevel=2)
         stats.update({"rlhf_round": self.rounds, "rlhf_labels": self.labels_total(), "rlhf_new_labels": new,
                       "rlhf_fitted": float(bool(stats)), **outcomes,
-                      "rlhf_oracle_agreement": self.oracle_agreement(), "rlhf_seconds": time.perf_counter() - t0})
+                      **dict(zip(("rlhf_oracle_agreement", "rlhf_env_agreement"), self.agreements())),
+                      "rlhf_seconds": time.perf_counter() - t0})
         return stats
 
     def state_dict(self) -> dict[str, Any]:
@@ -157,7 +178,7 @@ class PreferenceFeedback:
         return len(self.store.labels(include_skipped=True))
 
     def _relabel(self, batch: TensorDictBase) -> None:
-        relabel = RewardRelabel(self.model, action_frame="executed", terminal=self.terminal)
+        relabel = RewardRelabel(self.model, action_frame="executed", terminal=self.terminal, residual=self.residual)
         nxt = batch.get(keys.NEXT)
         batch.set((keys.NEXT, keys.REWARD), relabel.reward(batch, nxt, nxt.get(keys.REWARD)))
 
@@ -172,7 +193,25 @@ class PreferenceFeedback:
                                max_tail_pad=int(self.algo.get("segment_tail_pad", 0)))
 
     def _features(self, seg: TensorDictBase) -> torch.Tensor:
-        return features_from_td(seg, self.model.config["k"], self.use_heading, action_frame="world")
+        return self.model.features(seg, action_frame="world")
+
+    def _offset(self, left: TensorDictBase, right: TensorDictBase) -> torch.Tensor | None:
+        """The known part of each pair's return difference (right - left): the env-return difference when
+        the model learns a residual on the env reward (segments hold the env reward, 0 on absorbing steps)."""
+        if not self.residual:
+            return None
+        return right.get(keys.REWARD).sum(-1) - left.get(keys.REWARD).sum(-1)
+
+    def learned_return(self, seg: TensorDictBase) -> torch.Tensor:
+        """(S,) return of segments under the reward the agent is trained on (the relabelled one)."""
+        r = self.model.predict(self._features(seg))
+        if self.residual:
+            r = r + seg.get(keys.REWARD).to(r.dtype)
+        elif self.terminal is not None:
+            event, real = seg.get(keys.EVENT), ~seg.get(ABSORBING)
+            r = torch.where(real & (event == keys.EVENT_SUCCESS), self.terminal[0],
+                            torch.where(real & (event == keys.EVENT_COLLISION), self.terminal[1], r))
+        return r.sum(-1)
 
     def _queries(self) -> tuple[Any, Any, str]:
         q = int(self.algo.queries_per_round)
@@ -183,7 +222,8 @@ class PreferenceFeedback:
             return None, None, ""
         left, right = segs[:n], segs[n:]
         if disputed:
-            idx = self.model.select_by_disagreement(self._features(left), self._features(right), q)
+            idx = self.model.select_by_disagreement(self._features(left), self._features(right), q,
+                                                    self._offset(left, right))
             left, right = left[idx], right[idx]
         return left, right, "disagreement" if disputed else "uniform"
 
@@ -217,25 +257,49 @@ class PreferenceFeedback:
         left_ids, right_ids, prefs = self.store.pairs()
         if len(prefs) < 2:
             return {}
-        left, right = self._features(self._stack(left_ids)), self._features(self._stack(right_ids))
-        hist = self.model.train(left, right, prefs, epochs=int(self.algo.reward_epochs),
-                                batch=int(self.algo.reward_batch), generator=self.gen)
+        seg_l, seg_r = self._stack(left_ids), self._stack(right_ids)
+        hist = self.model.train(self._features(seg_l), self._features(seg_r), prefs, epochs=int(self.algo.reward_epochs),
+                                batch=int(self.algo.reward_batch), generator=self.gen, offset=self._offset(seg_l, seg_r),
+                                target_acc=float(self.algo.get("reward_target_acc", 0.97)),
+                                patience=int(self.algo.get("reward_patience", 10)))
         self.trained = True
         return {"rlhf_reward_val_acc": float(hist["best_acc"]), "rlhf_reward_epochs": len(hist["loss"])}
 
-    def oracle_agreement(self, pairs: int = 200) -> float:
-        """Share of fresh non-equal pairs where the learned reward prefers the oracle's choice (nan: none)."""
-        segs = self._segments(2 * pairs)
-        if segs is None or not self.trained:
+    def teacher_accuracy(self) -> float:
+        """Share of the stored non-skipped labels on pairs the oracle decides that pick the oracle's segment
+        (an "equal" label counts as wrong; nan: none)."""
+        left_ids, right_ids, prefs = self.store.pairs()
+        if not prefs.numel():
             return math.nan
-        left, right = segs[:pairs], segs[pairs:]
-        r_l, r_r = social_reward(left, self.social).sum(-1), social_reward(right, self.social).sum(-1)
-        m_l = self.model.predict(self._features(left)).sum(-1)
-        m_r = self.model.predict(self._features(right)).sum(-1)
+        r_l = social_reward(self._stack(left_ids), self.social).sum(-1)
+        r_r = social_reward(self._stack(right_ids), self.social).sum(-1)
         decided = r_l != r_r
         if not bool(decided.any()):
             return math.nan
-        return float(((m_r > m_l) == (r_r > r_l))[decided].float().mean())
+        right = torch.where(prefs > 0.5, 1.0, torch.where(prefs < 0.5, 0.0, math.nan))
+        return float((right == (r_r > r_l).float())[decided].float().mean())
+
+    def oracle_agreement(self, pairs: int = 200) -> float:
+        """Share of fresh non-equal pairs where the learned reward prefers the oracle's choice (nan: none)."""
+        return self.agreements(pairs)[0]
+
+    def agreements(self, pairs: int = 200) -> tuple[float, float]:
+        """(learned, env): on ``pairs`` fresh pairs drawn as uniform queries are, the share of those the oracle
+        decides where the reward the agent is trained on (`learned_return`), and where the env reward alone,
+        prefers the oracle's segment. The second is the bar the first must clear for the labels to add
+        anything (nan, nan: no model or no decided pair)."""
+        segs = self._segments(2 * pairs)
+        if segs is None or not self.trained:
+            return math.nan, math.nan
+        left, right = segs[:pairs], segs[pairs:]
+        r_l, r_r = social_reward(left, self.social).sum(-1), social_reward(right, self.social).sum(-1)
+        m_l, m_r = self.learned_return(left), self.learned_return(right)
+        e_l, e_r = left.get(keys.REWARD).sum(-1), right.get(keys.REWARD).sum(-1)
+        decided = r_l != r_r
+        if not bool(decided.any()):
+            return math.nan, math.nan
+        want = (r_r > r_l)[decided]
+        return float(((m_r > m_l)[decided] == want).float().mean()), float(((e_r > e_l)[decided] == want).float().mean())
 
 
 def run_rlhf(cfg: DictConfig) -> dict[str, Any]:
