@@ -10,8 +10,8 @@ overrides on top of ``experiment=navidiff``) then replays those batches through 
 `PreferenceFeedback` on the RLHF stage's schedule (``seed_frames``, ``num_interact``, ``max_feedback``):
 the same queries, teacher, label store and reward-model fits as a run, but with the policy held fixed.
 After the last round it reports the learned reward's agreement with the oracle on ``--pairs`` fresh
-pairs drawn as the queries are (`PreferenceFeedback.oracle_agreement`), and the share of labels the
-teacher got right. One JSON line per variant and study seed; ``--out``/query_study.md is the table.
+pairs drawn as uniform queries are (`PreferenceFeedback.agreements`), the env reward's alone on the
+same pairs (the bar the labels must clear), and the share of labels the teacher got right. One JSON line per variant and study seed; ``--out``/query_study.md is the table.
 """
 from __future__ import annotations
 
@@ -77,11 +77,12 @@ def study(batches: list, overrides: list[str], pairs: int, workdir: Path) -> dic
         stats = feedback.maybe_update(frames, buffer)
         if stats:
             rounds.append(stats)
-    agree = feedback.oracle_agreement(pairs=pairs)
+    agree, env_only = feedback.agreements(pairs=pairs)
     teacher_right = feedback.teacher_accuracy()
     feedback.store.close()
     last = rounds[-1] if rounds else {}
     return {"labels": int(last.get("rlhf_labels", 0)), "rounds": len(rounds), "oracle_agreement": agree,
+            "env_agreement": env_only,
             "teacher_accuracy": teacher_right, "reward_val_acc": last.get("rlhf_reward_val_acc", math.nan),
             "success_share": sum(r["rlhf_success_share"] for r in rounds) / max(1, len(rounds)),
             "collision_share": sum(r["rlhf_collision_share"] for r in rounds) / max(1, len(rounds))}
@@ -122,15 +123,16 @@ def main() -> None:
             r = {"variant": name, "overrides": " ".join(ov), "seed": seed, **r, "seconds": time.perf_counter() - t1}
             rows.append(r)
             print(json.dumps(r), flush=True)
-    lines = ["| variant | overrides | seeds | labels | oracle agreement | teacher accuracy | success share | "
-             "collision share |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| variant | overrides | seeds | labels | oracle agreement | env reward alone | teacher accuracy | "
+             "success share | collision share |", "|---|---|---|---|---|---|---|---|---|"]
     for name, ov in variants:
         rs = [r for r in rows if r["variant"] == name]
         agr = [r["oracle_agreement"] for r in rs]
         mean = sum(agr) / len(agr)
         spread = f" ({min(agr):.3f}-{max(agr):.3f})" if len(agr) > 1 else ""
         acc = sum(r["teacher_accuracy"] for r in rs) / len(rs)
-        lines.append(f"| {name} | `{' '.join(ov)}` | {len(rs)} | {rs[0]['labels']} | {mean:.3f}{spread} | {acc:.3f} | "
+        env = sum(r["env_agreement"] for r in rs) / len(rs)
+        lines.append(f"| {name} | `{' '.join(ov)}` | {len(rs)} | {rs[0]['labels']} | {mean:.3f}{spread} | {env:.3f} | {acc:.3f} | "
                      f"{sum(r['success_share'] for r in rs) / len(rs):.3f} | "
                      f"{sum(r['collision_share'] for r in rs) / len(rs):.3f} |")
     (out / "query_study.md").write_text("\n".join(lines) + "\n")

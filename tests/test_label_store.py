@@ -182,3 +182,14 @@ def test_killed_writer_leaves_only_committed_rows(tmp_path: Path) -> None:
         assert all(r["pref"] == 0.5 and r["right"] == r["left"] + "r" and r["teacher"] == "writer" for r in rows)
         store.add_label("after", "kill", 0.0, "parent")  # the dead writer's lock is gone
         assert store.counts()["labels"] == 11
+
+
+def test_a_stored_segment_holds_only_its_own_steps(tmp_path: Path) -> None:
+    """Rows of a (S, H) batch are views; each blob must hold its own segment, not the batch's storage
+    (it held all S until 2026-12-21: 1.16 MB a row for the default 200-segment rounds)."""
+    many = segments(s=200, h=20, n=11)
+    one = sum(v.numel() * v.element_size() for v in many[0].values(True, True))
+    with LabelStore(tmp_path / "l.db") as store:
+        store.add_segments(many)
+    sizes = [len(b) for (b,) in sqlite3.connect(tmp_path / "l.db").execute("SELECT data FROM segments")]
+    assert len(sizes) == 200 and max(sizes) < one + 8_000  # torch.save's zip framing: ~1 KB a key

@@ -69,7 +69,9 @@ def _encode(td: TensorDictBase) -> bytes:
     import torch
 
     buf = io.BytesIO()
-    torch.save({k: v.detach().cpu().contiguous() for k, v in td.flatten_keys(".").items()}, buf)
+    # clone: a row of a (S, H) batch is a view, and torch.save writes a view's whole storage (all S segments:
+    # 1.16 MB a row, a 465 MB store for the default 300 labels, until 2026-12-21)
+    torch.save({k: v.detach().cpu().clone() for k, v in td.flatten_keys(".").items()}, buf)
     return buf.getvalue()
 
 
