@@ -317,3 +317,26 @@ def test_labels_teach_what_the_env_reward_does_not(tmp_path) -> None:
     print(f"residual: oracle agreement {learned:.3f}, env reward alone {env_only:.3f}")
     assert learned >= 0.87 and learned >= env_only + 0.04  # got 0.893 and 0.827
     feedback.store.close()
+
+
+@pytest.mark.parametrize("control", ["env", "oracle"])
+def test_feedback_free_controls_train_on_the_env_or_the_true_reward(tmp_path, control) -> None:
+    """algo.learned_reward=env / oracle (issue 15's controls of the same SAC stage): no query is asked, no
+    model fitted; every stored step holds the env reward, or the teachers' true social reward of the step
+    (navidiff-pref-v1 on the pre-action state and the executed velocity)."""
+    from navidiff.rlhf.teachers import SocialRewardConfig, social_reward
+
+    feedback, buffer = _feedback_and_buffer(tmp_path, 160, "algo.seed_frames=40", f"algo.learned_reward={control}")
+    assert feedback.maybe_update(160, buffer) == {} and not feedback.trained
+    assert feedback.store.counts()["queries"] == 0
+    stored = buffer[:]
+    env_r = stored["next", keys.ENV_REWARD].squeeze(-1)
+    if control == "env":
+        assert torch.equal(stored["next", keys.REWARD].squeeze(-1), env_r)
+    else:
+        steps = stored.select(keys.ROBOT_STATE, keys.AGENTS, keys.AGENT_MASK, keys.AGENT_IS_STATIC, keys.PREFERENCE)
+        steps.set(keys.ACTION, stored["next", keys.ROBOT_STATE][..., 2:4]).set(keys.REWARD, env_r)
+        true = social_reward(steps.unsqueeze(-1), SocialRewardConfig(**feedback.social.__dict__)).squeeze(-1)
+        torch.testing.assert_close(stored["next", keys.REWARD].squeeze(-1), true)
+        assert (true <= env_r + 1e-6).all() and (true < env_r - 1e-3).any()  # the preference terms only cost
+    feedback.store.close()

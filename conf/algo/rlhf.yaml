@@ -20,7 +20,7 @@ queries_per_round: 100  # labelled pairs per round (PEBBLE reward_batch)
 max_feedback: 300  # total labels; rounds stop after this many (PEBBLE max_feedback)
 query_selection: disagreement  # uniform | disagreement (top ensemble std of P(right better) among candidates)
 candidate_factor: 10  # disagreement: candidates = candidate_factor x queries_per_round (PEBBLE large_batch)
-learned_reward: all  # all: the reward model replaces the env reward on every step (the paper's r_psi) | social: success / collision steps keep the env's outcome reward (env.reward), the model learns the rest (issue 15: its tanh range cannot carry +10 / -20) | residual: reward = env reward + model (the model learns only what the teacher adds; it starts at 0)
+learned_reward: all  # all: the reward model replaces the env reward on every step (the paper's r_psi) | social: success / collision steps keep the env's outcome reward (env.reward), the model learns the rest (issue 15: its tanh range cannot carry +10 / -20) | residual: reward = env reward + model (the model learns only what the teacher adds; it starts at 0) | env / oracle: no feedback, the same SAC stage on the env reward / on the teachers' true reward (the controls of docs/training.md § Learned reward)
 teacher: oracle  # oracle | mistake | noisy | skip | myopic | equal (B-Pref) | human (labels from the label store)
 label_store: ${run_dir}/labels.sqlite  # SQLite (WAL) file of segments, queries and labels
 human_wait_s: 0.0  # teacher=human: seconds to wait for answers each round (0: use whatever is labelled)

@@ -53,6 +53,7 @@ def window_keys() -> tuple:
 
 
 LEARNED_REWARDS = ("all", "social", "residual")  # algo.learned_reward: what the reward model replaces
+BASELINE_REWARDS = ("env", "oracle")  # ... or no feedback at all: the env reward / the teachers' true reward (issue 15's controls)
 REWARD_INPUTS = ("raw", "compliance")  # algo.reward_inputs: the reward model's step features (navidiff.rlhf.reward_model)
 
 
@@ -74,8 +75,9 @@ def check_rlhf(algo: DictConfig) -> None:
     if net not in NETS or (net == "linear" and algo.get("reward_inputs", "raw") != "compliance"):
         raise ValueError(f"algo.reward_net={net!r}: allowed: {', '.join(NETS)} (linear needs algo.reward_inputs="
                          f"compliance, got {algo.get('reward_inputs', 'raw')!r})")
-    if algo.get("learned_reward", "all") not in LEARNED_REWARDS:
-        raise ValueError(f"algo.learned_reward={algo.learned_reward!r}: allowed: {', '.join(LEARNED_REWARDS)}")
+    if algo.get("learned_reward", "all") not in (*LEARNED_REWARDS, *BASELINE_REWARDS):
+        raise ValueError(f"algo.learned_reward={algo.learned_reward!r}: allowed: "
+                         f"{', '.join((*LEARNED_REWARDS, *BASELINE_REWARDS))}")
     if algo.query_selection not in SELECTIONS:
         raise ValueError(f"algo.query_selection={algo.query_selection!r}: allowed: {', '.join(SELECTIONS)}")
     if algo.teacher != "human":
@@ -102,6 +104,9 @@ class PreferenceFeedback:
         self.store = LabelStore(str(algo.label_store))
         self.use_heading = str(cfg.env.robot.kinematics) == "unicycle"
         self.residual = algo.get("learned_reward", "all") == "residual"  # reward = env reward + model
+        # the controls of the same SAC stage without feedback: "env" trains on the env reward, "oracle" on the
+        # teachers' true social reward of each step (the upper bound of what labels can teach); no rounds
+        self.baseline = algo.get("learned_reward", "all") if algo.get("learned_reward") in BASELINE_REWARDS else None
         self.model = RewardModel(k=int(algo.reward_k_nearest), use_heading=self.use_heading,
                                  members=int(algo.reward_members), lr=float(algo.reward_lr),
                                  generator=torch.Generator().manual_seed(self.seed),
@@ -125,13 +130,19 @@ class PreferenceFeedback:
         batch.set((keys.NEXT, keys.ENV_REWARD), batch.get((keys.NEXT, keys.REWARD)).clone())  # before any relabel
         while sum(w.shape[-1] for w in self.window) - self.window[0].shape[-1] >= self.window_steps:
             self.window.pop(0)
-        if self.trained:
+        if self.baseline == "oracle":
+            nxt = batch.get(keys.NEXT)
+            steps = batch.select(*STATE_KEYS).set(keys.ACTION, nxt.get(keys.ROBOT_STATE)[..., 2:4])
+            steps.set(keys.REWARD, nxt.get(keys.REWARD).reshape(batch.batch_size))
+            true = social_reward(steps, self.social)
+            batch.set((keys.NEXT, keys.REWARD), true.reshape(nxt.get(keys.REWARD).shape))
+        elif self.trained:
             self._relabel(batch)
         return batch
 
     def maybe_update(self, frames: int, buffer: ReplayBuffer) -> dict[str, float]:
         """A feedback round when due: queries, labels, reward-model fit, buffer relabelling; its stats."""
-        if frames < self.next_round or self.labels_total() >= int(self.algo.max_feedback):
+        if self.baseline or frames < self.next_round or self.labels_total() >= int(self.algo.max_feedback):
             return {}
         t0 = time.perf_counter()
         self.next_round = frames + int(self.algo.num_interact)
