@@ -7,7 +7,7 @@ defaults:  # SAC's fields first
 name: rlhf  # algorithm name: recipes/train.py dispatches on it
 q_warmup_updates: 400  # Q-only updates first (SAC default 200): with 200 and actor_lr 1e-4 the PPO policy collapsed (docs/training.md)
 val_episodes: 500  # validation episodes (95 % interval of a success rate near 0.9: +-2.6 points, so candidates 5 points apart are told apart)
-best_by: return  # the pre-trained policy is the first candidate; a fine-tuned one replaces it only with success >= its success - 1 point and a higher discounted env return (reward=preference in experiment=navidiff: the scripted teachers' true reward)
+best_by: return  # the pre-trained policy is the first candidate; a fine-tuned one replaces it only with success >= its success - 1 point and a higher discounted env return (the env's own reward: the preference terms are not in it, so this rule cannot see what the labels teach; docs/training.md § Which fine-tuned policy is tested)
 test_policy: best  # test policy_best.pt: the fine-tuning stage cannot end below what validation says pre-training reached
 actor_lr: 1.0e-5  # conservative actor step on a fresh Q and a learned reward (SAC default 1e-4)
 anchor_coeff: 10.0  # the actor anchored to the pre-trained policy (SAC default 0 = none; docs/training.md § Anchoring): without it the fine-tuned policy fell from 97 % to 45 % validation success (seed 0, 32k frames), with it stayed at 98 %; starting weight of the bound's dual variable
