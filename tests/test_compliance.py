@@ -135,3 +135,20 @@ def test_rollout_record_holds_the_episode_preference() -> None:
     ep = per_episode(rec)
     moving = ep["speed_ratio"][~torch.isnan(ep["speed_ratio"])]
     assert bool(((moving > 0) & (moving <= 1.0 + 1e-6)).all())  # the linear robot never exceeds v_pref
+
+
+@pytest.mark.parametrize("side,wrong_steps", [(1.0, 0), (-1.0, 4)])
+def test_preference_cost_by_hand_and_equal_to_the_teachers_terms(side: float, wrong_steps: int) -> None:
+    """1 m/s past a human at (2, 1), asked for 0.5 m, half speed and a side: per pre-step state x = 0.25 t the cost
+    is 10 max(0, 0.5 - gap) + |1 - 0.5| + 1 per wrong-side pass (the human on the robot's left is wrong for
+    side -1 while within 1.5 m and ahead: x = 1.0 .. 1.75); the mean over the 16 steps."""
+    from navidiff.eval.compliance import preference_cost
+
+    rec = crowd_record([straight()], [[[2.0, 1.0]]], [[0.5, side, 0.5]])
+    xs = torch.arange(16, dtype=torch.float64) * 0.25
+    dist = (0.5 - (torch.sqrt((xs - 2) ** 2 + 1) - 0.6)).clamp_min(0.0)
+    want = float((10 * dist + 0.5).mean()) + wrong_steps / 16
+    assert float(preference_cost(rec)[0]) == pytest.approx(want, abs=1e-9)
+    assert float(compliance(rec)["preference_cost"][0]) == pytest.approx(want, abs=1e-9)
+    s = summarize(per_episode(rec), bootstrap=10)
+    assert s["preference_cost"] == pytest.approx(want, abs=1e-9) and s["preference_cost_n"] == 1

@@ -5,7 +5,7 @@ cd /work/main
 export WANDB_MODE=disabled
 ROOT=${1:-outputs/issue15/accept/navidiff}
 OUT=${2:-outputs/issue15/accept_pref}
-for s in 0 1 2; do
+for s in ${SEEDS:-0 1 2}; do
   rl=$(python3 -c "import json;print(json.load(open('$ROOT/seed$s/metrics.json'))['tested'].split()[0])")
   for stage in ppo rlhf; do
     if [ $stage = ppo ]; then ck=$ROOT/seed$s/pretrain/policy.pt; else ck=$ROOT/seed$s/$rl; fi

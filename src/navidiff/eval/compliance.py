@@ -15,7 +15,7 @@ from torch import Tensor
 
 from navidiff.eval.metrics import masked_mean
 
-__all__ = ["MOVING_FRACTION", "SIDE_RADIUS", "compliance", "human_gap", "pass_sides"]
+__all__ = ["MOVING_FRACTION", "SIDE_RADIUS", "compliance", "human_gap", "pass_sides", "preference_cost"]
 
 MOVING_FRACTION = 0.05  # a step is "moving" when the executed speed exceeds this fraction of v_pref
 SIDE_RADIUS = 1.5  # m, centre distance within which a human crossing abeam counts as passed (the teachers' side_radius)
@@ -86,6 +86,7 @@ def compliance(record: Mapping[str, Tensor], side_radius: float = SIDE_RADIUS) -
     n_pass = passed.flatten(1).sum(-1)
     on_side = (passed & (side == wanted[:, None, None])).flatten(1).sum(-1)
     share = on_side.to(torch.float64) / n_pass.clamp_min(1).to(torch.float64)
+    cost = preference_cost(record, side_radius)
     pad = gap.new_full((gap.shape[0], 1), float("inf"))  # keeps amin defined for T = 0
     min_gap = torch.cat((torch.where(present, gap, torch.full_like(gap, float("inf"))), pad), -1).amin(-1)
     return {
@@ -100,4 +101,29 @@ def compliance(record: Mapping[str, Tensor], side_radius: float = SIDE_RADIUS) -
         "passes": n_pass,
         "passes_on_side": on_side,
         "side_compliance": torch.where((wanted != 0) & (n_pass > 0), share, torch.full_like(share, float("nan"))),
+        "preference_cost": cost,
     }
+
+
+def preference_cost(record: Mapping[str, Tensor], side_radius: float = SIDE_RADIUS) -> Tensor:
+    """(B,) the scripted teachers' preference terms per second of the episode (lower is better): the mean over
+    alive steps of ``w_dist * dist + w_speed * speed + w_side * side`` of `navidiff.rlhf.teachers.preference_terms`
+    at navidiff-pref-v1's default weights (10, 1, 1), on the pre-step state and the executed velocity; the
+    part of the teachers' true reward that the env reward lacks, divided by dt (NaN without an alive step)."""
+    from navidiff.rlhf.teachers import SocialRewardConfig, preference_terms
+
+    w = SocialRewardConfig()
+    alive = record["alive"].bool()
+    b, t = alive.shape
+    dtype = record["robot"].dtype
+    robot = torch.zeros(b, t, 9, dtype=dtype, device=alive.device)
+    robot[..., 0:2] = record["robot"][:, :t]
+    robot[..., 4] = record["robot_radius"].to(dtype)[:, None]
+    robot[..., 7] = record["v_pref"].to(dtype)[:, None]
+    agents = torch.zeros(*record["agents"][:, :t].shape[:-1], 5, dtype=dtype, device=alive.device)
+    agents[..., 0:2] = record["agents"][:, :t]
+    agents[..., 4] = record["agent_radius"].to(dtype)[:, None]
+    humans = record["agent_mask_t"][:, :t].bool() & ~record["agent_is_static"].bool()[:, None]
+    pref = record["preference"].to(dtype)[:, None].expand(b, t, 3)
+    dist, speed, side = preference_terms(robot, agents, humans, pref, record["robot_vel"].to(dtype), side_radius)
+    return masked_mean(w.w_dist * dist + w.w_speed * speed + w.w_side * side.to(dtype), alive)

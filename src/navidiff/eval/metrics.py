@@ -253,6 +253,7 @@ _MEANS: dict[str, tuple[str, str | None, str | None]] = {
     "speed_error_success": ("speed_error", "success", None),
     "side_compliance": ("side_compliance", None, None),
     "side_compliance_pooled": ("side_compliance", None, "passes"),
+    "preference_cost": ("preference_cost", None, None),
 }
 
 
