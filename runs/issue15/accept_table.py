@@ -9,8 +9,8 @@ from pathlib import Path
 
 root = Path(sys.argv[1] if len(sys.argv) > 1 else "outputs/issue15/accept/navidiff")
 pref = Path(sys.argv[2] if len(sys.argv) > 2 else "outputs/issue15/accept_pref")
-METRICS = [("success_rate", "+"), ("social_score", "+"), ("distance_compliance", "+"), ("speed_error", "-"),
-           ("side_compliance", "+")]
+METRICS = [("success_rate", "+"), ("social_score", "+"), ("preference_cost", "-"), ("distance_compliance", "+"),
+           ("speed_error", "-"), ("side_compliance", "+")]
 
 
 def cell(d, k):
