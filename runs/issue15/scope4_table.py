@@ -1,0 +1,33 @@
+"""Issue 15 scope 4 per seed: PPO stage, and the same SAC stage on the env reward, the teachers' true reward and
+the learned reward (the acceptance run); test success at 10 humans and the drawn-preference evaluation.
+
+    python runs/issue15/scope4_table.py [seeds...]
+"""
+import json
+import sys
+from pathlib import Path
+
+O = Path("outputs/issue15")
+ARMS = [("PPO stage", O / "accept/navidiff/seed{s}/pretrain", O / "accept_pref/seed{s}/ppo"),
+        ("SAC on env reward", O / "scope4/ctl_env/seed{s}", O / "scope4_pref/seed{s}/env"),
+        ("SAC on true reward (oracle)", O / "scope4/ctl_oracle/seed{s}", O / "scope4_pref/seed{s}/oracle"),
+        ("SAC on learned reward (RLHF)", O / "accept/navidiff/seed{s}", O / "accept_pref/seed{s}/rlhf")]
+KEYS = ["preference_cost", "distance_compliance", "speed_error", "side_compliance", "social_score"]
+
+
+def cell(d, k):
+    v, ci = d.get(k), d.get(k + "_ci") or [None, None]
+    return "n/a" if v is None else f"{v:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]"
+
+
+print("| seed | arm | tested | SR 5 / 10 / 15 (test) | " + " | ".join(KEYS) + " (drawn prefs, 10 humans) |")
+print("|---" * (4 + len(KEYS)) + "|")
+for s in sys.argv[1:] or ["1"]:
+    for name, run, pref in ARMS:
+        run, pref = Path(str(run).format(s=s)), Path(str(pref).format(s=s))
+        if not (run / "metrics.json").exists():
+            continue
+        t = json.loads((run / "metrics.json").read_text())
+        p = json.loads((pref / "metrics.json").read_text())["settings"]["10"] if (pref / "metrics.json").exists() else {}
+        sr = " / ".join(f"{100 * t['settings'][h]['success_rate']:.1f}" for h in ("5", "10", "15"))
+        print(f"| {s} | {name} | {t.get('tested')} | {sr} | " + " | ".join(cell(p, k) for k in KEYS) + " |")
