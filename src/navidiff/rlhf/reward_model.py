@@ -35,7 +35,7 @@ from navidiff.keys import (
 
 __all__ = [
     "ABSORBING", "ACTION_FRAMES", "ACTION_SOURCES", "RewardEnsemble", "RewardModel", "RewardRelabel", "bt_loss",
-    "feature_layout", "features_from_td", "relabel_buffer", "reward_feature_dim", "reward_features",
+    "feature_layout", "features_from_td", "keep_outcomes", "relabel_buffer", "reward_feature_dim", "reward_features",
 ]
 
 ABSORBING = "absorbing"  # (S, H) bool: padding step after a terminated episode (navidiff.rlhf.segments)
@@ -418,6 +418,12 @@ class RewardModel:
         return model
 
 
+def keep_outcomes(reward: Tensor, event: Tensor, terminal: tuple[float, float]) -> Tensor:
+    """``reward`` with the steps whose ``event`` is a success / collision set to ``terminal`` = (success reward,
+    collision penalty): the env's outcome kept where the model gives every other step (learned_reward=social)."""
+    return torch.where(event == EVENT_SUCCESS, terminal[0], torch.where(event == EVENT_COLLISION, terminal[1], reward))
+
+
 class RewardRelabel(Transform):
     """Learned reward as a transform: ``("next", REWARD)`` (B, 1) <- ensemble mean of the step features.
 
@@ -453,9 +459,7 @@ class RewardRelabel(Transform):
                 raise KeyError(f"RewardRelabel(residual=True) needs the env reward at ('next', {ENV_REWARD!r})")
             r = r + env_r.reshape(r.shape).to(r.dtype)
         if self.terminal is not None:
-            event = next_td.get(EVENT).reshape(r.shape)
-            r = torch.where(event == EVENT_SUCCESS, self.terminal[0], torch.where(event == EVENT_COLLISION,
-                                                                                  self.terminal[1], r))
+            r = keep_outcomes(r, next_td.get(EVENT).reshape(r.shape), self.terminal)
         return r.unsqueeze(-1) if like is None else r.reshape(like.shape).to(like.device, like.dtype)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:

@@ -36,7 +36,7 @@ from torchrl.data import ReplayBuffer
 
 from navidiff import keys
 from navidiff.rlhf.label_store import LabelStore
-from navidiff.rlhf.reward_model import NETS, RewardModel, RewardRelabel, relabel_buffer
+from navidiff.rlhf.reward_model import NETS, RewardModel, RewardRelabel, keep_outcomes, relabel_buffer
 from navidiff.rlhf.segments import ABSORBING, STATE_KEYS, episodes_from_rollout, sample_segments
 from navidiff.rlhf.teachers import SocialRewardConfig, make_teacher, social_reward
 
@@ -218,10 +218,9 @@ class PreferenceFeedback:
         r = self.model.predict(self._features(seg))
         if self.residual:
             r = r + seg.get(keys.REWARD).to(r.dtype)
-        elif self.terminal is not None:
-            event, real = seg.get(keys.EVENT), ~seg.get(ABSORBING)
-            r = torch.where(real & (event == keys.EVENT_SUCCESS), self.terminal[0],
-                            torch.where(real & (event == keys.EVENT_COLLISION), self.terminal[1], r))
+        elif self.terminal is not None:  # absorbing steps copy the final event: only the real last step counts
+            event = torch.where(seg.get(ABSORBING), keys.EVENT_RUNNING, seg.get(keys.EVENT))
+            r = keep_outcomes(r, event, self.terminal)
         return r.sum(-1)
 
     def _queries(self) -> tuple[Any, Any, str]:
@@ -289,10 +288,6 @@ class PreferenceFeedback:
             return math.nan
         right = torch.where(prefs > 0.5, 1.0, torch.where(prefs < 0.5, 0.0, math.nan))
         return float((right == (r_r > r_l).float())[decided].float().mean())
-
-    def oracle_agreement(self, pairs: int = 200) -> float:
-        """Share of fresh non-equal pairs where the learned reward prefers the oracle's choice (nan: none)."""
-        return self.agreements(pairs)[0]
 
     def agreements(self, pairs: int = 200) -> tuple[float, float]:
         """(learned, env): on ``pairs`` fresh pairs drawn as uniform queries are, the share of those the oracle
