@@ -340,3 +340,45 @@ def test_feedback_free_controls_train_on_the_env_or_the_true_reward(tmp_path, co
         torch.testing.assert_close(stored["next", keys.REWARD].squeeze(-1), true)
         assert (true <= env_r + 1e-6).all() and (true < env_r - 1e-3).any()  # the preference terms only cost
     feedback.store.close()
+
+
+def test_query_study_recipe_on_the_tiny_pipeline(tmp_path, monkeypatch, capsys) -> None:
+    """recipes/query_study.py (run in-process) on a tiny PPO stage: one rollout collected and cached, each
+    variant replayed through the RLHF schedule (3 rounds of 20 labels); the oracle's own labels are all right,
+    the mistaken teacher's not, a bad --variant is refused naming it, a second run reuses the cached rollout."""
+    import importlib.util
+    import sys
+
+    from navidiff.train.on_policy import run_ppo
+    from navidiff.train.pipeline import pretrain_config
+
+    monkeypatch.setenv("WANDB_MODE", "disabled")
+    spec = importlib.util.spec_from_file_location("query_study", REPO_ROOT / "recipes" / "query_study.py")
+    recipe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(recipe)
+    run = tmp_path / "run"
+    run_ppo(pretrain_config(_cfg(f"run_dir={run}", "train.final_eval=false")))
+    out = tmp_path / "study"
+    args = ["query_study.py", "--checkpoint", str(run / "pretrain" / "checkpoint.pt"), "--pairs", "100",
+            "--collect", " ".join([*TINY[1:], "algo.total_frames=600", "threads=1"]), "--out", str(out)]
+
+    def main(*extra: str) -> list[dict]:
+        monkeypatch.setattr(sys, "argv", [*args, *extra])
+        recipe.main()
+        return [json.loads(x) for x in capsys.readouterr().out.splitlines() if x.startswith("{")]
+
+    lines = main("--variant", "navidiff=", "--variant", "mistake=algo.teacher=mistake")
+    assert lines[0]["collected_frames"] == 600 and (out / "rollout.pt").exists()
+    rows = {r["variant"]: r for r in lines[1:]}
+    assert set(rows) == {"navidiff", "mistake"}
+    for r in rows.values():
+        assert r["labels"] == 60 and r["rounds"] == 3
+        assert 0.0 <= r["oracle_agreement"] <= 1.0 and 0.0 <= r["env_agreement"] <= 1.0
+    assert rows["navidiff"]["teacher_accuracy"] == 1.0 and rows["mistake"]["teacher_accuracy"] < 1.0
+    table = (out / "query_study.md").read_text()
+    assert "| navidiff |" in table and "| mistake | `algo.teacher=mistake` |" in table
+    stamp = (out / "rollout.pt").stat().st_mtime_ns
+    assert main("--variant", "navidiff=")[1]["labels"] == 60
+    assert (out / "rollout.pt").stat().st_mtime_ns == stamp  # the cached rollout, not a new collection
+    with pytest.raises(SystemExit, match="--variant='noname': expected name=override"):
+        main("--variant", "noname")
