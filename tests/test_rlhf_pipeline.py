@@ -234,7 +234,8 @@ def test_segment_tail_pad_is_checked_at_start_up() -> None:
 
 def _val(success: float, ret: float) -> dict:
     return {"success_rate": success, "collision_rate": 1.0 - success, "timeout_rate": 0.0, "discounted_return": ret,
-            "navigation_time": 10.0, "social_score": 50.0, "episodes": 4}
+            "navigation_time": 10.0, "social_score": 50.0, "episodes": 4,
+            "terms": {"env": ret, "dist": 0.0, "speed": 0.0, "speed_rel": 0.0, "side": 0.0}}
 
 
 def test_best_policy_rules_by_hand() -> None:
@@ -256,7 +257,7 @@ def test_best_policy_rules_by_hand() -> None:
 
 
 @pytest.mark.parametrize("field,value,message", [
-    ("algo.best_by", "reward", r"algo.best_by='reward': allowed: success, return"),
+    ("algo.best_by", "reward", r"algo.best_by='reward': allowed: success, return, trained"),
     ("algo.val_episodes", 0, r"algo.val_episodes=0: must be null \(train.eval_episodes\) or an integer >= 1"),
     ("algo.best_success_tolerance", 2, r"algo.best_success_tolerance=2: must be a success-rate difference in \[0, 1\]"),
     ("algo.test_policy", "newest", r"algo.test_policy='newest': allowed: null \(train.test_policy\), last, best"),

@@ -23,8 +23,8 @@ target_entropy: -2.0  # -|A| for the 2-D command
 q_hidden: [256, 256]  # MLP widths of each Q-network on [robot_feat, action] (own encoder per network)
 q_reads_preference: false  # true: each Q-network reads [robot_feat, action, preference] (the learned reward depends on I_C); true in experiment=navidiff (measured on Table P: docs/models.md)
 val_episodes: null  # validation episodes of this stage every train.eval_every iterations (null: train.eval_episodes)
-best_by: success  # how validation picks policy_best.pt: success (highest success rate) | return (with init_from the pre-trained policy is the first candidate and sets the floor "its success - best_success_tolerance"; a later policy wins with success >= floor and a higher mean discounted env return)
-best_success_tolerance: 0.01  # best_by=return: success-rate drop below the first candidate a later candidate may have
+best_by: success  # how validation picks policy_best.pt: success (highest success rate) | return (with init_from the pre-trained policy is the first candidate and sets the floor "its success - best_success_tolerance"; a later policy wins with success >= floor and a higher mean discounted env return) | trained (the same floor, then the higher discounted return of the reward the stage trains on: the env reward here; algo=rlhf: docs/training.md § Which fine-tuned policy is tested)
+best_success_tolerance: 0.01  # best_by=return / trained: success-rate drop below the first candidate a later candidate may have
 test_policy: null  # the policy the final evaluation tests: null (train.test_policy) | last | best (policy_best.pt)
 max_grad_norm: 10.0  # gradient-norm clip per optimizer (actor, Q, alpha)
 anchor_coeff: 0.0  # weight of the actor's anchor to the pre-trained policy (navidiff.train.anchor; issue 15): actor loss += coeff * D, D = mean squared distance of the two policies' component actions (normalised units: 1 = half the box width); 0 = plain SAC; needs init_from or a pretrain stage

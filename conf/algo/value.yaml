@@ -26,6 +26,6 @@ rl_target: td  # RL regression target: td (CrowdNav: r + gamma^(dt v_pref) V_tar
 store_timeouts: false  # true: timed-out RL episodes are stored too (rl_target=td bootstraps their last step, mc takes their discounted rewards); CrowdNav (false) stores success and collision episodes only
 bootstrap_terminal: true  # true: the lookahead adds gamma^(dt v_pref) V(s') to propagated collisions and successes too (CrowdNav's predict); false: their value is the reward alone
 val_episodes: 100  # validation episodes every train.eval_every iterations (train.config [env] val_size 100; CrowdNav validates every 1000 episodes)
-best_by: success  # how validation picks policy_best.pt: success | return (see conf/algo/sac.yaml)
-best_success_tolerance: 0.01  # best_by=return: success-rate drop below the first candidate a later candidate may have
+best_by: success  # how validation picks policy_best.pt: success | return | trained (= return: value learning trains on the env reward; see conf/algo/sac.yaml)
+best_success_tolerance: 0.01  # best_by=return / trained: success-rate drop below the first candidate a later candidate may have
 test_policy: null  # the policy the final evaluation tests: null (train.test_policy) | last | best (policy_best.pt; CrowdNav keeps the last rl_model.pth)

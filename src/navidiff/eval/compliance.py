@@ -15,7 +15,8 @@ from torch import Tensor
 
 from navidiff.eval.metrics import masked_mean
 
-__all__ = ["MOVING_FRACTION", "SIDE_RADIUS", "compliance", "human_gap", "pass_sides", "preference_cost"]
+__all__ = ["MOVING_FRACTION", "SIDE_RADIUS", "compliance", "human_gap", "pass_sides", "preference_cost",
+           "record_preference_terms"]
 
 MOVING_FRACTION = 0.05  # a step is "moving" when the executed speed exceeds this fraction of v_pref
 SIDE_RADIUS = 1.5  # m, centre distance within which a human crossing abeam counts as passed (the teachers' side_radius)
@@ -105,15 +106,14 @@ def compliance(record: Mapping[str, Tensor], side_radius: float = SIDE_RADIUS) -
     }
 
 
-def preference_cost(record: Mapping[str, Tensor], side_radius: float = SIDE_RADIUS) -> Tensor:
-    """(B,) the scripted teachers' preference terms per second of the episode (lower is better): the mean over
-    alive steps of ``w_dist * dist + w_speed * speed + w_side * side`` of `navidiff.rlhf.teachers.preference_terms`
-    at navidiff-pref-v1's default weights (10, 1, 1), on the pre-step state and the executed velocity; the
-    part of the teachers' true reward that the env reward lacks, divided by dt (NaN without an alive step)."""
-    from navidiff.rlhf.teachers import SocialRewardConfig, preference_terms
+def record_preference_terms(record: Mapping[str, Tensor], side_radius: float = SIDE_RADIUS) -> tuple[Tensor, Tensor, Tensor]:
+    """(B, T) each: the three per-step terms of `navidiff.rlhf.teachers.preference_terms` on a rollout record
+    (``dist`` m short of the preferred gap, ``speed`` m/s off the preferred speed, ``side`` wrong-side humans),
+    on the pre-step state and the executed velocity, as the teachers' true reward and the learned reward's
+    compliance inputs see a step; dead steps hold whatever the record holds (mask them with ``alive``)."""
+    from navidiff.rlhf.teachers import preference_terms
 
-    w = SocialRewardConfig()
-    alive = record["alive"].bool()
+    alive = record["alive"]
     b, t = alive.shape
     dtype = record["robot"].dtype
     robot = torch.zeros(b, t, 9, dtype=dtype, device=alive.device)
@@ -126,4 +126,16 @@ def preference_cost(record: Mapping[str, Tensor], side_radius: float = SIDE_RADI
     humans = record["agent_mask_t"][:, :t].bool() & ~record["agent_is_static"].bool()[:, None]
     pref = record["preference"].to(dtype)[:, None].expand(b, t, 3)
     dist, speed, side = preference_terms(robot, agents, humans, pref, record["robot_vel"].to(dtype), side_radius)
-    return masked_mean(w.w_dist * dist + w.w_speed * speed + w.w_side * side.to(dtype), alive)
+    return dist, speed, side.to(dtype)
+
+
+def preference_cost(record: Mapping[str, Tensor], side_radius: float = SIDE_RADIUS) -> Tensor:
+    """(B,) the scripted teachers' preference terms per second of the episode (lower is better): the mean over
+    alive steps of ``w_dist * dist + w_speed * speed + w_side * side`` of `record_preference_terms` at
+    navidiff-pref-v1's default weights (10, 1, 1); the part of the teachers' true reward that the env reward
+    lacks, divided by dt (NaN without an alive step)."""
+    from navidiff.rlhf.teachers import SocialRewardConfig
+
+    w = SocialRewardConfig()
+    dist, speed, side = record_preference_terms(record, side_radius)
+    return masked_mean(w.w_dist * dist + w.w_speed * speed + w.w_side * side, record["alive"].bool())

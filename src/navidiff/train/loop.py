@@ -13,7 +13,7 @@ import math
 import time
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import torch
 from omegaconf import DictConfig
@@ -25,7 +25,9 @@ from torchrl.envs import EnvBase, RewardSum
 from navidiff import keys
 from navidiff.envs.action_frame import RobotCentricAction, action_frame_of
 from navidiff.envs.factory import make_env
+from navidiff.eval.compliance import record_preference_terms
 from navidiff.eval.evaluate import TEST_SEED_BASE, evaluate, evaluate_setting, load_policy
+from navidiff.eval.metrics import discounted_return
 from navidiff.train.checkpoint import atomic_save, load_checkpoint
 
 __all__ = [
@@ -85,14 +87,38 @@ def episode_stats(batch: TensorDictBase) -> dict[str, float]:
 
 @torch.no_grad()
 def validate(policy: TensorDictModule, cfg: DictConfig, episodes: int, humans: int | None = None) -> dict[str, Any]:
-    """``episodes`` fixed validation episodes (seed ``validation_seed(humans)``), the eval metrics.
+    """``episodes`` fixed validation episodes (seed ``validation_seed(humans)``), the eval metrics, and under
+    ``terms`` the `validation_terms` of the rollout (what `trained return <validate_and_keep_best>` scores).
 
     Same rollout and metrics as the test protocol (``navidiff.eval``), on a seed stream disjoint
     from training (``cfg.seed`` < ``VALIDATION_SEED_BASE``) and test (``TEST_SEED_BASE``) seeds.
     """
     humans = int(cfg.env.num_humans if humans is None else humans)
-    summary, _, _ = evaluate_setting(policy, cfg, humans, int(episodes), seed=validation_seed(humans), bootstrap=0)
+    summary, values, record = evaluate_setting(policy, cfg, humans, int(episodes), seed=validation_seed(humans),
+                                               bootstrap=0)
+    summary["terms"] = validation_terms(record, values, float(cfg.eval.gamma))
     return summary
+
+
+TERMS = ("env", "dist", "speed", "speed_rel", "side")  # `validation_terms` keys
+
+
+def validation_terms(record: dict[str, Any], values: dict[str, Any], gamma: float) -> dict[str, float]:
+    """Means over the episodes of the discounted sums (`navidiff.eval.metrics.discounted_return`'s discount)
+    of the env reward (``env`` = the mean ``discounted_return``) and of each preference term of
+    `navidiff.eval.compliance.record_preference_terms`: ``dist`` (m), ``speed`` (m/s), ``speed_rel``
+    (speed / v_pref, the learned reward's input), ``side``. Every reward a stage can be trained on and
+    validation can score is linear in these (`Feedback.trained_return`), so a candidate scored once can be
+    scored again under a later reward model. Without a preference in the record only ``env`` is given."""
+    out = {"env": float(values["discounted_return"].double().mean())}
+    if "preference" not in record:
+        return out
+    alive, v_pref, dt = record["alive"].bool(), record["v_pref"], float(record["dt"])
+    dist, speed, side = record_preference_terms(record)
+    rel = speed / v_pref.to(speed.dtype).clamp_min(1e-6)[:, None]
+    for name, term in (("dist", dist), ("speed", speed), ("speed_rel", rel), ("side", side)):
+        out[name] = float(discounted_return(term, alive, v_pref, dt, gamma).double().mean())
+    return out
 
 
 def _mismatch(old: Any, new: Any, prefix: str = "", added: list[str] | None = None) -> list[str]:
@@ -129,8 +155,9 @@ def load_resumable(ckpt_path: Path, config: dict[str, Any]) -> dict[str, Any]:
     return ckpt
 
 
-BEST_BY = ("success", "return")  # algo.best_by: how validation ranks the candidates for policy_best.pt
-BEST_STATE = {"best_success": -1.0, "best_return": -math.inf, "success_floor": -1.0, "best_iteration": -1}
+BEST_BY = ("success", "return", "trained")  # algo.best_by: how validation ranks the candidates for policy_best.pt
+BEST_STATE = {"best_success": -1.0, "best_return": -math.inf, "success_floor": -1.0, "best_iteration": -1,
+              "best_terms": None}
 
 
 def validation_episodes(cfg: DictConfig) -> int:
@@ -157,14 +184,17 @@ def check_best_policy(algo: DictConfig) -> None:
 def is_new_best(val: dict[str, Any], state: dict[str, Any], best_by: str, tolerance: float) -> bool:
     """Whether validation ``val`` beats the best candidate so far; updates ``state`` (`BEST_STATE`) when it does.
 
-    ``success``: a strictly higher success rate. ``return``: the first candidate (with ``algo.init_from``, the
-    pre-trained policy, validated before any update) is kept and sets the floor ``its success - tolerance``;
-    a later one wins with success >= floor and a strictly higher mean discounted return. Ties keep the earlier.
+    ``success``: a strictly higher success rate. ``return`` / ``trained``: the first candidate (with
+    ``algo.init_from``, the pre-trained policy, validated before any update) is kept and sets the floor
+    ``its success - tolerance``; a later one wins with success >= floor and a strictly higher mean discounted
+    return: of the env reward (``return``, ``val["discounted_return"]``) or of the reward the stage trains on
+    (``trained``, ``val["trained_return"]``, against ``state["best_return"]`` as `validate_and_keep_best`
+    re-scored it). Ties keep the earlier.
     """
     s = val.get("success_rate")
     if s is None:
         return False
-    r = float(val["discounted_return"])
+    r = float(val["trained_return" if best_by == "trained" else "discounted_return"])
     first = state["best_iteration"] < 0
     if best_by == "success":
         better = s > state["best_success"]
@@ -173,21 +203,40 @@ def is_new_best(val: dict[str, Any], state: dict[str, Any], best_by: str, tolera
     if better:
         if first:
             state["success_floor"] = float(s) - float(tolerance)
-        state.update(best_success=float(s), best_return=r, best_iteration=int(state["iteration"]))
+        state.update(best_success=float(s), best_return=r, best_iteration=int(state["iteration"]),
+                     best_terms=val.get("terms"))
     return better
 
 
+VAL_LOGGED = ("success_rate", "collision_rate", "timeout_rate", "discounted_return", "navigation_time",
+              "social_score", "trained_return", "preference_cost", "distance_compliance", "speed_error",
+              "side_compliance")  # validation values in each row (``val_*``) where the setting has them
+
+
+def env_return(terms: dict[str, float]) -> float:
+    """The trained return of a stage trained on the env reward (PPO, SAC): the env's discounted return."""
+    return float(terms["env"])
+
+
 def validate_and_keep_best(actor: TensorDictModule, deploy: TensorDictModule, cfg: DictConfig, state: dict[str, Any],
-                           row: dict[str, Any], save_policy: Any) -> dict[str, Any]:
-    """Validation of the deterministic policy into ``row`` (``val_*``); a new best (`is_new_best` under
-    ``algo.best_by``) is saved as policy_best.pt."""
+                           row: dict[str, Any], save_policy: Any,
+                           trained_return: Callable[[dict[str, float]], float] = env_return) -> dict[str, Any]:
+    """Validation of the deterministic policy into ``row`` (``val_*`` of `VAL_LOGGED`); a new best
+    (`is_new_best` under ``algo.best_by``) is saved as policy_best.pt.
+
+    ``trained_return(terms)``: the mean discounted return, under the reward the stage trains on now, of a
+    candidate's `validation_terms`; it scores this candidate (``val["trained_return"]``) and scores the best
+    so far again, so that a reward model refitted since the best was validated ranks both alike.
+    """
     actor.eval()
     val = validate(deploy, cfg, validation_episodes(cfg))
     actor.train()
-    row.update({f"val_{k}": val[k] for k in ("success_rate", "collision_rate", "timeout_rate", "discounted_return",
-                                              "navigation_time", "social_score")})
-    if is_new_best(val, state, str(cfg.algo.get("best_by", "success")),
-                   float(cfg.algo.get("best_success_tolerance", 0.0))):
+    val["trained_return"] = trained_return(val["terms"])
+    best_by = str(cfg.algo.get("best_by", "success"))
+    if best_by == "trained" and state.get("best_terms") is not None:
+        state["best_return"] = trained_return(state["best_terms"])
+    row.update({f"val_{k}": val[k] for k in VAL_LOGGED if k in val})
+    if is_new_best(val, state, best_by, float(cfg.algo.get("best_success_tolerance", 0.0))):
         save_policy("policy_best.pt")
     return val
 

@@ -45,8 +45,9 @@ from navidiff.train.anchor import PolicyAnchor
 from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, report_resume, warm_start
 from navidiff.train.logging import make_logger
 from navidiff.train.loop import (
-    BEST_STATE, check_best_policy, check_seed, checkpoint_or_stop, episode_stats, finish, load_resumable,
-    log_iteration, make_models, make_policy_saver, make_train_env, run_summary, validate_and_keep_best,
+    BEST_STATE, check_best_policy, check_seed, checkpoint_or_stop, env_return, episode_stats, finish,
+    load_resumable, log_iteration, make_models, make_policy_saver, make_train_env, run_summary,
+    validate_and_keep_best,
 )
 
 __all__ = ["QValueNet", "check_sac", "make_qvalue", "make_sac_loss", "run_sac"]
@@ -61,6 +62,7 @@ class Feedback(Protocol):
     def maybe_update(self, frames: int, buffer: ReplayBuffer) -> dict[str, float]: ...
     def state_dict(self) -> dict[str, Any]: ...
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
+    def trained_return(self, terms: dict[str, float]) -> float: ...
 
 
 class QValueNet(nn.Module):
@@ -271,9 +273,10 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
         atomic_save({**snapshot(), "config": config, "version": CHECKPOINT_VERSION}, ckpt_path)
 
     save_policy = make_policy_saver(deploy, config, state, run_dir)
+    score = env_return if feedback is None else feedback.trained_return  # validation's trained return
     if algo.get("init_from") and tr.eval_every and state["iteration"] == 0 and state["best_iteration"] < 0:
         # the pre-trained policy, before any update, is the first best-policy candidate (iteration 0)
-        val0 = validate_and_keep_best(actor, deploy, cfg, state, {}, save_policy)
+        val0 = validate_and_keep_best(actor, deploy, cfg, state, {}, save_policy, score)
         print(f"SAC: pre-trained policy validated on {val0['episodes']} episodes: success "
               f"{val0['success_rate']:.3f}, discounted return {val0['discounted_return']:.3f} "
               f"(policy_best.pt until a candidate beats it by algo.best_by={algo.get('best_by', 'success')})",
@@ -318,7 +321,7 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
                    "seconds": round(state["seconds"], 3), "fps": batch.numel() / t_iter,
                    **episode_stats(batch), **{k: v / n_up for k, v in sums.items()}, **stats_fb}
             if tr.eval_every and (it % int(tr.eval_every) == 0 or it == n_iter):
-                val = validate_and_keep_best(actor, deploy, cfg, state, row, save_policy)
+                val = validate_and_keep_best(actor, deploy, cfg, state, row, save_policy, score)
             log_iteration(state, row, logger, bar, batch.numel(), t_last)
             if checkpoint_or_stop(tr, it, start_iter, n_iter, save_checkpoint):
                 break

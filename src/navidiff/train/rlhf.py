@@ -36,7 +36,9 @@ from torchrl.data import ReplayBuffer
 
 from navidiff import keys
 from navidiff.rlhf.label_store import LabelStore
-from navidiff.rlhf.reward_model import NETS, RewardModel, RewardRelabel, keep_outcomes, relabel_buffer
+from navidiff.rlhf.reward_model import (
+    NETS, RewardModel, RewardRelabel, feature_layout, keep_outcomes, relabel_buffer,
+)
 from navidiff.rlhf.segments import ABSORBING, STATE_KEYS, episodes_from_rollout, sample_segments
 from navidiff.rlhf.teachers import SocialRewardConfig, make_teacher, social_reward
 
@@ -84,6 +86,12 @@ def check_rlhf(algo: DictConfig) -> None:
         make_teacher(algo.teacher)  # raises naming the allowed presets
     if not algo.reward_lr > 0:
         raise ValueError(f"algo.reward_lr={algo.reward_lr!r}: must be > 0")
+    learned = algo.get("learned_reward", "all")
+    if algo.get("best_by") == "trained" and not (learned in BASELINE_REWARDS or (learned == "residual" and net == "linear")):
+        raise ValueError(f"algo.best_by='trained' with algo.learned_reward={learned!r} and algo.reward_net={net!r}: "
+                         "validation scores the trained reward from the preference terms of its rollout, which "
+                         "needs learned_reward=residual with reward_net=linear, or learned_reward env / oracle; "
+                         "allowed otherwise: best_by return | success")
     target = algo.get("reward_target_acc", 0.97)
     if isinstance(target, bool) or not isinstance(target, (int, float)) or not 0 < target <= 1:
         raise ValueError(f"algo.reward_target_acc={target!r}: must be a number in (0, 1] (1: never stop on it)")
@@ -222,6 +230,25 @@ class PreferenceFeedback:
             event = torch.where(seg.get(ABSORBING), keys.EVENT_RUNNING, seg.get(keys.EVENT))
             r = keep_outcomes(r, event, self.terminal)
         return r.sum(-1)
+
+    def trained_return(self, terms: dict[str, float]) -> float:
+        """The mean discounted return of a validation rollout's `navidiff.train.loop.validation_terms` under the
+        reward this stage trains on now: the env reward (``env``), plus the teachers' preference terms
+        (``oracle``), plus the linear residual model's current weights on them (``residual``, 0 before a fit).
+        Raises for a reward that is not linear in those terms (`check_rlhf` refuses it at start-up)."""
+        if self.baseline == "env":
+            return float(terms["env"])
+        if self.baseline == "oracle":
+            w = self.social
+            return float(terms["env"] - w.dt * (w.w_dist * terms["dist"] + w.w_speed * terms["speed"]
+                                                + w.w_side * terms["side"]))
+        if not (self.residual and self.model.config["net"] == "linear"):
+            raise ValueError("trained_return: needs learned_reward=residual with reward_net=linear (or env / oracle)")
+        layout = feature_layout(self.model.config["k"], True)["compliance"]
+        unit = torch.zeros(3, self.model.config["feature_dim"], dtype=torch.float64)
+        unit[:, layout] = torch.eye(3, dtype=torch.float64)
+        w = self.model.predict(unit).double()  # the ensemble-mean reward of one unit of each input
+        return float(terms["env"] + w[0] * terms["dist"] + w[1] * terms["speed_rel"] + w[2] * terms["side"])
 
     def _queries(self) -> tuple[Any, Any, str]:
         q = int(self.algo.queries_per_round)
