@@ -5,6 +5,8 @@ VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
 # torch is pinned in the same pip call as everything else so that no install can pull a CUDA build.
 PINS    := torch==2.13.0
+# make test: the most pytest-xdist workers (one per core, up to this many)
+TEST_WORKERS ?= 8
 
 .PHONY: venv test demo bench gpu-check clean browser-deps
 
@@ -19,8 +21,10 @@ $(STAMP): pyproject.toml Makefile
 	touch $(STAMP)
 
 test: $(STAMP) browser-deps
-	# --durations: the 25 slowest tests, so that a CI run shows where its 20-minute budget goes
-	WANDB_MODE=disabled $(VPY) -m pytest -q --durations=25
+	# -n: one pytest-xdist worker per core, at most TEST_WORKERS (every test runs one intra-op thread: on CI's
+	# 2 cores the suite took 496 s with 2 workers against 949 s in one process); --durations: the 25 slowest
+	# tests, so that a CI run shows where its 20-minute budget goes
+	WANDB_MODE=disabled $(VPY) -m pytest -q -n auto --maxprocesses=$(TEST_WORKERS) --durations=25
 
 demo: $(STAMP)
 	WANDB_MODE=offline $(VPY) recipes/train.py experiment=demo
