@@ -1,10 +1,10 @@
-"""Train a planner (PPO; SAC; PPO then RLHF + SAC) on the batched crowd env, then evaluate it on the test protocol.
+"""Train a planner (PPO; SAC; PPO then RLHF on PPO or SAC) on the batched crowd env, then evaluate it on the test protocol.
 
     python recipes/train.py experiment=navistar                 # NaviSTAR baseline, outputs/navistar/seed0
     python recipes/train.py experiment=demo                     # a few minutes on CPU, then the report
     python recipes/train.py experiment=navistar seed=1 logger=wandb
     python recipes/train.py --multirun experiment=navistar seed=0,1,2
-    python recipes/train.py experiment=navidiff                 # PPO pre-training, then RLHF + SAC
+    python recipes/train.py experiment=navidiff                 # PPO pre-training, then RLHF (PPO on the learned reward)
     python recipes/train.py -m sweep=ablation                   # NaviSTAR / +PH / +Diff / NaviDIFF x seeds
 
 The run folder is ``run_dir`` (default ``outputs/<experiment_name>/seed<seed>``): it depends on

@@ -359,3 +359,30 @@ def test_residual_relabel_adds_the_kept_env_reward_and_needs_it() -> None:
         RewardModel(k=5).load_state_dict(model.state_dict())
     assert torch.equal(RewardModel.from_state_dict(model.state_dict()).predict(model.features(td)),
                        model.predict(model.features(td)))
+
+
+def test_loss_selection_recovers_a_bradley_terry_teachers_weights() -> None:
+    """A linear residual on 3 compliance inputs, labels drawn from a Bradley-Terry teacher with weights
+    (-2, -0.5, -1) on top of a known offset (1000 pairs of 10 steps): keeping the epoch of the best held-out
+    loss recovers the weights (error norm 0.10 measured), keeping the first epoch at the best held-out
+    accuracy stops where accuracy saturated (0.38), and a bad select_by is refused."""
+    g = torch.Generator().manual_seed(0)
+    pairs, steps = 1000, 10
+    dim, inputs = reward_feature_dim(5, True), feature_layout(5, True)["compliance"]
+    left, right = torch.zeros(pairs, steps, dim), torch.zeros(pairs, steps, dim)
+    left[..., inputs] = torch.rand(pairs, steps, 3, generator=g)
+    right[..., inputs] = torch.rand(pairs, steps, 3, generator=g)
+    offset = 2.0 * torch.randn(pairs, generator=g)
+    true_w = torch.tensor([-2.0, -0.5, -1.0])
+    prefs = torch.bernoulli(torch.sigmoid(offset + (right[..., inputs] - left[..., inputs]).sum(1) @ true_w), generator=g)
+    errors = {}
+    for select_by in ("loss", "accuracy"):
+        model = RewardModel(k=5, compliance=True, net="linear", zero_output=True, lr=1e-2, members=1,
+                            generator=torch.Generator().manual_seed(1))
+        model.train(left, right, prefs, epochs=300, patience=30, target_acc=1.0, offset=offset, select_by=select_by,
+                    generator=torch.Generator().manual_seed(2))
+        errors[select_by] = float(torch.linalg.vector_norm(model.ensemble.members[0][0].weight.detach()[0] - true_w))
+    print("weight error by selection:", errors)
+    assert errors["loss"] <= 0.15 and errors["accuracy"] >= 0.3
+    with pytest.raises(ValueError, match=r"select_by='likelihood': allowed: accuracy, loss"):
+        model.train(left, right, prefs, epochs=1, select_by="likelihood")

@@ -22,7 +22,7 @@ from conftest import REPO_ROOT
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
-TINY = ["experiment=navidiff", "env=tiny", "env.num_humans=3", "model.encoder.d_model=16", "model.actor.hidden=64",
+TINY = ["experiment=navidiff", "algo=rlhf", "env=tiny", "env.num_humans=3", "model.encoder.d_model=16", "model.actor.hidden=64",
         "algo.num_envs=4", "algo.frames_per_batch=40", "algo.total_frames=800", "algo.batch_size=32",
         "algo.updates_per_batch=2", "algo.q_warmup_updates=4", "algo.q_hidden=[32]", "pretrain.num_envs=4",
         "pretrain.rollout_steps=10", "pretrain.total_frames=80", "algo.seed_frames=200", "algo.num_interact=200",

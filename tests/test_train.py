@@ -42,7 +42,7 @@ def _compose(overrides: list[str]):
 
 
 def test_groups_are_complete() -> None:
-    assert GROUPS == {"algo": ["none", "ppo", "rlhf", "sac", "value"], "logger": ["csv", "none", "wandb"],
+    assert GROUPS == {"algo": ["none", "ppo", "rlhf", "rlhf_ppo", "sac", "value"], "logger": ["csv", "none", "wandb"],
                       "model/ph": ["none", "port_hamiltonian"], "sweep": ["ablation", "table1"],
                       "experiment": ["cadrl", "cadrl_value", "demo", "dsrnn", "navidiff", "navistar", "navistar_diff",
                                      "navistar_ph", "orca", "rgl", "rgl_value", "sarl", "sarl_value", "social_force"]}
@@ -80,7 +80,7 @@ def test_every_option_composes_and_instantiates(option, tmp_path, monkeypatch) -
         metrics = json.loads((tmp_path / "metrics.json").read_text())
         assert result["finished"] and metrics["episodes_per_setting"] == 2 and metrics["humans"] == [2]
         return
-    if cfg.algo.name != "ppo":  # SAC / RLHF: one off-policy update on a collected batch
+    if cfg.algo.name not in ("ppo", "rlhf_ppo"):  # SAC / RLHF on SAC: one off-policy update on a collected batch
         _sac_step(cfg, env, actor)
         return
     loss, gae = make_loss(cfg, actor, critic)

@@ -1,6 +1,6 @@
 # @package _global_
 # Preference reward (model_design.md section 7): the env keeps computing NaviSTAR's reward (logged, and the base of
-# the scripted teachers' true social reward), the policy is trained on the learned reward model (algo=rlhf).
+# the scripted teachers' true social reward), the policy is trained on the learned reward model (algo=rlhf / rlhf_ppo).
 defaults:  # the env's own reward
   - navistar  # conf/reward/navistar.yaml, placed at env.reward
   - _self_  # fields below

@@ -129,7 +129,7 @@ def table_markdown(results: Iterable[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-_ALGO = {"ppo": "PPO", "sac": "SAC", "rlhf": "RLHF + SAC"}
+_ALGO = {"ppo": "PPO", "sac": "SAC", "rlhf": "RLHF + SAC", "rlhf_ppo": "RLHF + PPO"}
 
 
 def train_log(folder: str | Path) -> list[dict[str, str]]:

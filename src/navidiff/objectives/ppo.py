@@ -45,8 +45,8 @@ def _fail(field: str, value: Any, allowed: str) -> None:
 def check_algo(algo_cfg: DictConfig | Mapping[str, Any]) -> None:
     """Start-up validation of the ``algo`` node; a bad value raises naming field, value and range."""
     a = algo_cfg
-    if a.get("name", "ppo") != "ppo":
-        _fail("name", a.get("name"), "make_ppo_loss builds 'ppo' only")
+    if a.get("name", "ppo") not in ("ppo", "rlhf_ppo"):
+        _fail("name", a.get("name"), "make_ppo_loss builds 'ppo' (and 'rlhf_ppo': PPO on a learned reward) only")
     for field in ("num_envs", "rollout_steps", "epochs", "minibatches", "total_frames"):
         v = a[field]
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
@@ -63,6 +63,9 @@ def check_algo(algo_cfg: DictConfig | Mapping[str, Any]) -> None:
             _fail(field, a[field], "must be >= 0")
     if a["loss_critic_type"] not in CRITIC_LOSS_TYPES:
         _fail("loss_critic_type", a["loss_critic_type"], f"allowed: {', '.join(CRITIC_LOSS_TYPES)}")
+    warm = a.get("critic_warmup_frames", 0)
+    if isinstance(warm, bool) or not isinstance(warm, int) or warm < 0:
+        _fail("critic_warmup_frames", warm, "must be an integer >= 0 (frames of critic-only updates at the start)")
     if a["clip_value"] is not None and float(a["clip_value"]) <= 0.0:
         _fail("clip_value", a["clip_value"], "must be > 0, or null for the unclipped value loss")
     for field in ("lr", "adam_eps", "max_grad_norm"):

@@ -223,6 +223,7 @@ def _acc_counts(r_left: Tensor, r_right: Tensor, pref: Tensor) -> tuple[float, i
     return float(correct.sum()), int(keep.sum())
 
 
+SELECT_BY = ("accuracy", "loss")  # RewardModel.train select_by: the held-out score that keeps an epoch
 NETS = ("mlp", "linear")  # RewardModel net: B-Pref's gen_net | weights on the compliance inputs only
 
 
@@ -315,7 +316,7 @@ class RewardModel:
     def train(
         self, left: Tensor, right: Tensor, prefs: Tensor, epochs: int = 200, batch: int = 128,
         generator: torch.Generator | None = None, val_fraction: float = 0.1, patience: int = 10,
-        target_acc: float = 0.97, offset: Tensor | None = None,
+        target_acc: float = 0.97, offset: Tensor | None = None, select_by: str = "accuracy",
     ) -> dict[str, Any]:
         """Fits the ensemble on labelled pairs; keeps the weights of the best held-out epoch.
 
@@ -325,16 +326,22 @@ class RewardModel:
                 walks its own permutation of the same training pairs (B-Pref: not a bootstrap).
             generator: drives the train/val split and the shuffles (None: a fresh generator, seed 0).
             val_fraction: share of pairs held out for early stopping (0: use training accuracy).
-            patience, target_acc: stop once the score exceeds ``target_acc`` or has not improved for
-                ``patience`` epochs.
+            patience, target_acc: stop once the held-out accuracy exceeds ``target_acc`` or the score has
+                not improved for ``patience`` epochs.
+            select_by: the score of an epoch: ``accuracy`` (held-out accuracy, B-Pref's; the first epoch
+                that reaches the best is kept, so once held-out accuracy saturates the weights stop where
+                they first got there) or ``loss`` (minus the held-out Bradley-Terry loss, mean over members:
+                the weights go on fitting while the held-out likelihood improves).
             offset: (P,) known part of each pair's return difference (right - left), as in `bt_loss`;
                 None = 0 (the model carries the whole reward).
 
         Returns:
             ``{"loss", "train_acc", "val_acc"}`` per-epoch lists (loss summed over members, mean over
             pairs), ``"best_epoch"``, ``"best_acc"``, ``"stop"`` ("target" / "patience" / "epochs"),
-            ``"val_idx"`` (held-out pair indices).
+            ``"val_idx"`` (held-out pair indices), ``"val_loss"`` per epoch.
         """
+        if select_by not in SELECT_BY:
+            raise ValueError(f"train: select_by={select_by!r}: allowed: {', '.join(SELECT_BY)}")
         left, right = self._check(left), self._check(right)
         prefs = prefs.to(left.device, left.dtype)
         offset = torch.zeros_like(prefs) if offset is None else offset.to(left.device, left.dtype)
@@ -353,9 +360,9 @@ class RewardModel:
         n_val = min(max(int(round(n * val_fraction)), 1 if val_fraction > 0 else 0), n - 1)
         val_idx, train_idx = perm[:n_val], perm[n_val:]
         members = self.ensemble.members
-        hist: dict[str, Any] = {"loss": [], "train_acc": [], "val_acc": [], "best_epoch": -1,
+        hist: dict[str, Any] = {"loss": [], "train_acc": [], "val_acc": [], "val_loss": [], "best_epoch": -1,
                                 "best_acc": -math.inf, "stop": "epochs", "val_idx": val_idx}
-        best_state, since_best = copy.deepcopy(self.ensemble.state_dict()), 0
+        best_state, since_best, best_score = copy.deepcopy(self.ensemble.state_dict()), 0, -math.inf
         for epoch in range(epochs):
             self.ensemble.train()
             orders = [train_idx[torch.randperm(train_idx.numel(), generator=g)] for _ in members]
@@ -380,18 +387,28 @@ class RewardModel:
             hist["loss"].append(loss_sum / train_idx.numel())
             hist["train_acc"].append(train_acc)
             hist["val_acc"].append(val_acc)
-            score = train_acc if math.isnan(val_acc) else val_acc
-            if score > hist["best_acc"]:
-                hist["best_acc"], hist["best_epoch"], since_best = score, epoch, 0
+            val_loss = self._val_loss(left[val_idx], right[val_idx], prefs[val_idx], offset[val_idx]) if n_val else math.nan
+            hist["val_loss"].append(val_loss)
+            acc = train_acc if math.isnan(val_acc) else val_acc
+            score = acc if select_by == "accuracy" else -(hist["loss"][-1] if math.isnan(val_loss) else val_loss)
+            if score > best_score:
+                best_score, hist["best_acc"], hist["best_epoch"], since_best = score, acc, epoch, 0
                 best_state = copy.deepcopy(self.ensemble.state_dict())
             else:
                 since_best += 1
-            stop = "target" if score > target_acc else "patience" if since_best >= patience else None
+            stop = "target" if acc > target_acc else "patience" if since_best >= patience else None
             if stop is not None:
                 hist["stop"] = stop
                 break
         self.ensemble.load_state_dict(best_state)
         return hist
+
+    @torch.no_grad()
+    def _val_loss(self, left: Tensor, right: Tensor, prefs: Tensor, offset: Tensor) -> float:
+        """Held-out Bradley-Terry loss of ensemble inputs, mean over members."""
+        losses = [bt_loss(m(left).squeeze(-1).sum(-1), m(right).squeeze(-1).sum(-1), prefs, offset)
+                  for m in self.ensemble.members]
+        return float(torch.stack(losses).mean())
 
     # --- checkpoints ------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

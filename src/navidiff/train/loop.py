@@ -241,6 +241,21 @@ def validate_and_keep_best(actor: TensorDictModule, deploy: TensorDictModule, cf
     return val
 
 
+def validate_pretrained(actor: TensorDictModule, deploy: TensorDictModule, cfg: DictConfig, state: dict[str, Any],
+                        save_policy: Any, trained_return: Callable[[dict[str, float]], float], stage: str) -> None:
+    """A fine-tuning stage's first best-policy candidate: with ``algo.init_from``, before any update, the
+    pre-trained policy is validated (`validate_and_keep_best`, iteration 0) and saved as policy_best.pt;
+    nothing on a resumed run that did it already, or without validation (``train.eval_every`` 0)."""
+    if not (cfg.algo.get("init_from") and cfg.train.eval_every and state["iteration"] == 0
+            and state["best_iteration"] < 0):
+        return
+    val = validate_and_keep_best(actor, deploy, cfg, state, {}, save_policy, trained_return)
+    print(f"{stage}: pre-trained policy validated on {val['episodes']} episodes: success "
+          f"{val['success_rate']:.3f}, discounted return {val['discounted_return']:.3f}, trained return "
+          f"{val['trained_return']:.3f} (policy_best.pt until a candidate beats it by algo.best_by="
+          f"{cfg.algo.get('best_by', 'success')})", flush=True)
+
+
 def checkpoint_or_stop(tr: DictConfig, it: int, start_iter: int, n_iter: int, save_checkpoint: Any) -> bool:
     """End of iteration ``it``: checkpoint every ``train.checkpoint_every``, at the end and at a
     ``train.max_iterations`` stop; returns True when this invocation stops here."""

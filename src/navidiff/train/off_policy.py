@@ -47,7 +47,7 @@ from navidiff.train.logging import make_logger
 from navidiff.train.loop import (
     BEST_STATE, check_best_policy, check_seed, checkpoint_or_stop, env_return, episode_stats, finish,
     load_resumable, log_iteration, make_models, make_policy_saver, make_train_env, run_summary,
-    validate_and_keep_best,
+    validate_and_keep_best, validate_pretrained,
 )
 
 __all__ = ["QValueNet", "check_sac", "make_qvalue", "make_sac_loss", "run_sac"]
@@ -274,13 +274,7 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
 
     save_policy = make_policy_saver(deploy, config, state, run_dir)
     score = env_return if feedback is None else feedback.trained_return  # validation's trained return
-    if algo.get("init_from") and tr.eval_every and state["iteration"] == 0 and state["best_iteration"] < 0:
-        # the pre-trained policy, before any update, is the first best-policy candidate (iteration 0)
-        val0 = validate_and_keep_best(actor, deploy, cfg, state, {}, save_policy, score)
-        print(f"SAC: pre-trained policy validated on {val0['episodes']} episodes: success "
-              f"{val0['success_rate']:.3f}, discounted return {val0['discounted_return']:.3f} "
-              f"(policy_best.pt until a candidate beats it by algo.best_by={algo.get('best_by', 'success')})",
-              flush=True)
+    validate_pretrained(actor, deploy, cfg, state, save_policy, score, "SAC")
 
     start_iter, row, val = state["iteration"], {}, {}
     if state["iteration"] < n_iter:

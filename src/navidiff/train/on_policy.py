@@ -38,8 +38,8 @@ from navidiff.models.factory import make_eps_aux_loss
 from navidiff.train.checkpoint import CHECKPOINT_VERSION, atomic_save, report_resume, warm_start
 from navidiff.train.logging import make_logger
 from navidiff.train.loop import (
-    check_seed, checkpoint_or_stop, episode_stats, finish, load_resumable, log_iteration, make_models,
-    BEST_STATE, make_policy_saver, make_train_env, run_summary, validate_and_keep_best,
+    BEST_STATE, check_seed, checkpoint_or_stop, env_return, episode_stats, finish, load_resumable, log_iteration,
+    make_models, make_policy_saver, make_train_env, run_summary, validate_and_keep_best, validate_pretrained,
 )
 
 __all__ = ["make_collector", "make_loss", "make_optimizer", "run_ppo", "update"]
@@ -63,12 +63,15 @@ def make_collector(env: EnvBase, actor: TensorDictModule, algo: DictConfig, tota
 
 
 def update(batch: TensorDictBase, loss: Any, gae: Any, optim: torch.optim.Optimizer, algo: DictConfig,
-           generator: torch.Generator, aux: Any = None) -> dict[str, float]:
+           generator: torch.Generator, aux: Any = None, frozen: Any = None) -> dict[str, float]:
     """GAE, batch advantage normalisation, ``epochs x minibatches`` clipped-PPO steps; mean diagnostics.
 
     ``aux`` (``td -> scalar``, e.g. the diffusion actor's epsilon-MSE, `make_eps_aux_loss`) is added
-    to each minibatch's loss as ``loss_eps``.
+    to each minibatch's loss as ``loss_eps``. ``frozen`` (parameters, e.g. the actor's): a critic-only
+    step, only ``loss_critic`` is minimised and those parameters keep their values (an encoder the
+    critic shares with the actor included: only the critic's own layers move).
     """
+    frozen_ids = {id(p) for p in frozen} if frozen is not None else set()
     with torch.no_grad():
         gae(batch)
     flat = batch.reshape(-1)
@@ -85,9 +88,12 @@ def update(batch: TensorDictBase, loss: Any, gae: Any, optim: torch.optim.Optimi
             out = loss(mb)
             if aux is not None:
                 out["loss_eps"] = aux(mb)
-            total = sum(v for k, v in out.items() if k.startswith("loss_"))
+            total = out["loss_critic"] if frozen_ids else sum(v for k, v in out.items() if k.startswith("loss_"))
             optim.zero_grad(set_to_none=True)
             total.backward()
+            for p in params:
+                if id(p) in frozen_ids:
+                    p.grad = None  # Adam skips a parameter without a gradient
             grad = torch.nn.utils.clip_grad_norm_(params, float(algo.max_grad_norm))
             optim.step()
             stats = {k: float(v.detach()) for k, v in out.items() if v.numel() == 1}
@@ -98,8 +104,16 @@ def update(batch: TensorDictBase, loss: Any, gae: Any, optim: torch.optim.Optimi
     return {k: v / steps for k, v in sums.items()}
 
 
-def run_ppo(cfg: DictConfig) -> dict[str, Any]:
-    """Trains (or resumes) the run ``cfg.run_dir``; returns a summary of the run."""
+def run_ppo(cfg: DictConfig, feedback: Any = None) -> dict[str, Any]:
+    """Trains (or resumes) the run ``cfg.run_dir``; returns a summary of the run.
+
+    ``feedback`` (`navidiff.train.rlhf.PreferenceFeedback`, ``algo=rlhf_ppo``): every collected batch goes
+    through its ``on_batch`` (kept for segments, relabelled by the current reward model), then its feedback
+    round when due (``maybe_update``; a fitted model relabels that batch too) before the PPO update; its
+    state is checkpointed; validation scores candidates by its ``trained_return``. With ``algo.init_from``
+    (a fine-tuning stage) the actor and critic start from that checkpoint and the pre-trained policy is the
+    first best-policy candidate, as in `navidiff.train.off_policy.run_sac`.
+    """
     apply_threads(cfg)
     check_algo(cfg.algo)
     seed, algo, tr = check_seed(cfg), cfg.algo, cfg.train
@@ -122,7 +136,8 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
         """What checkpoint.pt holds besides config and version; the resume digest hashes the same."""
         return {**state, "actor": actor.state_dict(), "critic": critic.state_dict(), "optimizer": optim.state_dict(),
                 "torch_rng": torch.get_rng_state(), "env_rng": env.base_env.get_rng_state(),
-                "sampler_rng": sampler.get_state()}
+                "sampler_rng": sampler.get_state(),
+                "feedback": feedback.state_dict() if feedback is not None else None}
 
     if tr.resume and ckpt_path.exists():
         ckpt = load_resumable(ckpt_path, config)
@@ -132,11 +147,14 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
         torch.set_rng_state(ckpt["torch_rng"])
         env.base_env.set_rng_state(ckpt["env_rng"])
         sampler.set_state(ckpt["sampler_rng"])
+        if feedback is not None:
+            feedback.load_state_dict(ckpt["feedback"])
         state = {k: ckpt.get(k, v) for k, v in state.items()}  # keys added since: defaults
         report_resume(ckpt_path, snapshot())
-    elif tr.get("init_from"):
-        src = warm_start(str(tr.init_from), {"actor": actor, "critic": critic})
-        print(f"warm start: actor and critic from {tr.init_from} ({int(src['frames'])} frames, "
+    elif algo.get("init_from") or tr.get("init_from"):
+        init = str(algo.get("init_from") or tr.init_from)
+        src = warm_start(init, {"actor": actor, "critic": critic})
+        print(f"warm start: actor and critic from {init} ({int(src['frames'])} frames, "
               f"iteration {int(src['iteration'])}); optimizer and counters start fresh", flush=True)
     OmegaConf.save(cfg, run_dir / "config.yaml")
     logger = make_logger(cfg.logger, run_dir, cfg, state=state["logger"])
@@ -148,6 +166,8 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
         atomic_save({**snapshot(), "config": config, "version": CHECKPOINT_VERSION}, ckpt_path)
 
     save_policy = make_policy_saver(deploy, config, state, run_dir)
+    score = env_return if feedback is None else feedback.trained_return  # validation's trained return
+    validate_pretrained(actor, deploy, cfg, state, save_policy, score, "PPO")
 
     start_iter, row, val = state["iteration"], {}, {}
     if state["iteration"] < n_iter:
@@ -157,10 +177,17 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
         t_last = time.perf_counter()
         for batch in collector:
             t_collect = time.perf_counter() - t_last
+            stats_fb: dict[str, float] = {}
+            if feedback is not None:  # the learned reward before the advantages: relabel, and a round when due
+                batch = feedback.on_batch(batch)
+                stats_fb = feedback.maybe_update(state["frames"] + batch.numel(), None)
+                if stats_fb.get("rlhf_fitted"):
+                    batch = feedback.relabel(batch)
             if algo.anneal_lr:
                 for g in optim.param_groups:
                     g["lr"] = float(algo.lr) * (1.0 - state["frames"] / (n_iter * fpb))
-            losses = update(batch, loss, gae, optim, algo, sampler, aux)
+            warm = state["frames"] < int(algo.get("critic_warmup_frames", 0))  # the actor waits (fine-tuning)
+            losses = update(batch, loss, gae, optim, algo, sampler, aux, actor.parameters() if warm else None)
             collector.update_policy_weights_()
             t_iter = time.perf_counter() - t_last
             state["iteration"] += 1
@@ -169,9 +196,10 @@ def run_ppo(cfg: DictConfig) -> dict[str, Any]:
             it = state["iteration"]
             row = {"iteration": it, "frames": state["frames"], "seconds": round(state["seconds"], 3),
                    "fps": batch.numel() / t_iter, "collect_fps": batch.numel() / max(t_collect, 1e-9),
-                   "lr": optim.param_groups[0]["lr"], **episode_stats(batch), **losses}
+                   "lr": optim.param_groups[0]["lr"], **episode_stats(batch), **losses, **stats_fb,
+                   "critic_only": float(warm)}
             if tr.eval_every and (it % int(tr.eval_every) == 0 or it == n_iter):
-                val = validate_and_keep_best(actor, deploy, cfg, state, row, save_policy)
+                val = validate_and_keep_best(actor, deploy, cfg, state, row, save_policy, score)
             log_iteration(state, row, logger, bar, batch.numel(), t_last)
             if checkpoint_or_stop(tr, it, start_iter, n_iter, save_checkpoint):
                 break

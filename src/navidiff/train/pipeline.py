@@ -3,12 +3,13 @@
 * ``ppo``: `navidiff.train.on_policy.run_ppo`.
 * ``sac``: `navidiff.train.off_policy.run_sac` (environment reward).
 * ``rlhf``: `navidiff.train.rlhf.run_rlhf` (SAC on a reward learned from preferences).
+* ``rlhf_ppo``: the same feedback stage on `navidiff.train.on_policy.run_ppo` (PPO on the learned reward).
 * ``value``: `navidiff.train.value.run_value` (CrowdNav's imitation + deep V-learning of a value network).
 * ``none``: no training; the non-learned ``cfg.policy`` (ORCA, social force, ...) is evaluated on
   the test protocol into ``run_dir`` (Table I rows of the non-learned baselines).
 
 When the config has a ``pretrain`` node (an ``algo/ppo`` config, e.g. ``experiment=navidiff``), SAC /
-RLHF first run that PPO stage in ``<run_dir>/pretrain`` (its own checkpoint, resume and test
+RLHF (either) first run that PPO stage in ``<run_dir>/pretrain`` (its own checkpoint, resume and test
 evaluation: the "before" row) and then fine-tune from its ``checkpoint.pt`` (``algo.init_from``).
 Each stage resumes on its own, so the same command continues a killed pipeline where it stopped.
 """
@@ -21,7 +22,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 __all__ = ["ALGORITHMS", "pretrain_config", "run_training"]
 
-ALGORITHMS = ("ppo", "sac", "rlhf", "value", "none")
+ALGORITHMS = ("ppo", "sac", "rlhf", "rlhf_ppo", "value", "none")
 
 
 def pretrain_config(cfg: DictConfig) -> DictConfig:
@@ -74,10 +75,17 @@ def run_training(cfg: DictConfig) -> dict[str, Any]:
         from navidiff.train.value import run_value
 
         return run_value(cfg)
-    from navidiff.train.off_policy import check_sac
+    if name == "rlhf_ppo":
+        from navidiff.objectives.ppo import check_algo
+        from navidiff.train.loop import check_best_policy
 
-    check_sac(cfg.algo, pretrained=bool(cfg.get("pretrain")))  # before a PPO stage that may take hours
-    if name == "rlhf":
+        check_algo(cfg.algo)
+        check_best_policy(cfg.algo)
+    else:
+        from navidiff.train.off_policy import check_sac
+
+        check_sac(cfg.algo, pretrained=bool(cfg.get("pretrain")))  # before a PPO stage that may take hours
+    if name in ("rlhf", "rlhf_ppo"):
         from navidiff.train.rlhf import check_rlhf
 
         check_rlhf(cfg.algo)

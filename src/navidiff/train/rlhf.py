@@ -1,6 +1,8 @@
-"""RLHF: SAC on a reward learned from preferences over trajectory segments (PEBBLE schedule).
+"""RLHF: SAC (or PPO) on a reward learned from preferences over trajectory segments (PEBBLE schedule).
 
-`run_rlhf(cfg)` is `navidiff.train.off_policy.run_sac` with a `PreferenceFeedback`:
+`run_rlhf(cfg)` is `navidiff.train.off_policy.run_sac` with a `PreferenceFeedback` (``algo=rlhf``), or
+`navidiff.train.on_policy.run_ppo` with one (``algo=rlhf_ppo``: the same feedback rounds, each collected
+PPO batch relabelled before its advantages are computed; no replay buffer to relabel):
 
 1. every collected batch is kept in a per-env window (the last ``episode_fifo`` finished episodes'
    worth of steps) and, once a reward model exists, its ``("next", "reward")`` is relabelled with
@@ -37,7 +39,7 @@ from torchrl.data import ReplayBuffer
 from navidiff import keys
 from navidiff.rlhf.label_store import LabelStore
 from navidiff.rlhf.reward_model import (
-    NETS, RewardModel, RewardRelabel, feature_layout, keep_outcomes, relabel_buffer,
+    NETS, SELECT_BY, RewardModel, RewardRelabel, feature_layout, keep_outcomes, relabel_buffer,
 )
 from navidiff.rlhf.segments import ABSORBING, STATE_KEYS, episodes_from_rollout, sample_segments
 from navidiff.rlhf.teachers import SocialRewardConfig, make_teacher, social_reward
@@ -92,6 +94,8 @@ def check_rlhf(algo: DictConfig) -> None:
                          "validation scores the trained reward from the preference terms of its rollout, which "
                          "needs learned_reward=residual with reward_net=linear, or learned_reward env / oracle; "
                          "allowed otherwise: best_by return | success")
+    if algo.get("reward_select", "accuracy") not in SELECT_BY:
+        raise ValueError(f"algo.reward_select={algo.reward_select!r}: allowed: {', '.join(SELECT_BY)}")
     target = algo.get("reward_target_acc", 0.97)
     if isinstance(target, bool) or not isinstance(target, (int, float)) or not 0 < target <= 1:
         raise ValueError(f"algo.reward_target_acc={target!r}: must be a number in (0, 1] (1: never stop on it)")
@@ -148,8 +152,10 @@ class PreferenceFeedback:
             self._relabel(batch)
         return batch
 
-    def maybe_update(self, frames: int, buffer: ReplayBuffer) -> dict[str, float]:
-        """A feedback round when due: queries, labels, reward-model fit, buffer relabelling; its stats."""
+    def maybe_update(self, frames: int, buffer: ReplayBuffer | None) -> dict[str, float]:
+        """A feedback round when due: queries, labels, reward-model fit, relabelling of ``buffer`` (None: an
+        on-policy stage, whose next batch is labelled by `on_batch`; it calls `relabel` on the current
+        batch itself); its stats."""
         if self.baseline or frames < self.next_round or self.labels_total() >= int(self.algo.max_feedback):
             return {}
         t0 = time.perf_counter()
@@ -170,8 +176,10 @@ class PreferenceFeedback:
                               f"{self.algo.human_wait_s} s (teacher=human); answer the queries on recipes/label.py "
                               f"--store {self.algo.label_store}", RuntimeWarning, stacklevel=2)
         stats = self._fit()
-        if stats:  # a model was fitted on this round's labels: the buffer gets its rewards
-            relabel_buffer(buffer, self.model, action_frame="executed", terminal=self.terminal, residual=self.residual)
+        if stats:  # a model was fitted on this round's labels: the buffer (SAC's) gets its rewards
+            if buffer is not None:
+                relabel_buffer(buffer, self.model, action_frame="executed", terminal=self.terminal,
+                               residual=self.residual)
         else:
             warnings.warn(f"feedback round {self.rounds}: {len(self.store.pairs()[2])} usable label(s) so far "
                           "(needs >= 2), no reward model fitted; the replay buffer and new batches keep "
@@ -195,6 +203,13 @@ class PreferenceFeedback:
     # --- pieces ------------------------------------------------------------------------------------
     def labels_total(self) -> int:
         return len(self.store.labels(include_skipped=True))
+
+    def relabel(self, batch: TensorDictBase) -> TensorDictBase:
+        """``batch``'s ``("next", "reward")`` under the current model (a batch `on_batch` has seen, so its
+        env reward is kept: PPO's, after the round that fitted the model); the batch."""
+        if self.trained and self.baseline is None:
+            self._relabel(batch)
+        return batch
 
     def _relabel(self, batch: TensorDictBase) -> None:
         relabel = RewardRelabel(self.model, action_frame="executed", terminal=self.terminal, residual=self.residual)
@@ -298,7 +313,8 @@ class PreferenceFeedback:
         hist = self.model.train(self._features(seg_l), self._features(seg_r), prefs, epochs=int(self.algo.reward_epochs),
                                 batch=int(self.algo.reward_batch), generator=self.gen, offset=self._offset(seg_l, seg_r),
                                 target_acc=float(self.algo.get("reward_target_acc", 0.97)),
-                                patience=int(self.algo.get("reward_patience", 10)))
+                                patience=int(self.algo.get("reward_patience", 10)),
+                                select_by=str(self.algo.get("reward_select", "accuracy")))
         self.trained = True
         return {"rlhf_reward_val_acc": float(hist["best_acc"]), "rlhf_reward_epochs": len(hist["loss"])}
 
@@ -336,11 +352,16 @@ class PreferenceFeedback:
 
 
 def run_rlhf(cfg: DictConfig) -> dict[str, Any]:
-    """`run_sac` on the learned reward, with a `PreferenceFeedback` (``algo=rlhf``)."""
-    from navidiff.train.off_policy import run_sac
-
+    """`run_sac` (``algo=rlhf``) or `run_ppo` (``algo=rlhf_ppo``) on the learned reward, with a
+    `PreferenceFeedback`."""
     feedback = PreferenceFeedback(cfg)
     try:
+        if cfg.algo.name == "rlhf_ppo":
+            from navidiff.train.on_policy import run_ppo
+
+            return run_ppo(cfg, feedback)
+        from navidiff.train.off_policy import run_sac
+
         return run_sac(cfg, feedback)
     finally:
         feedback.store.close()
