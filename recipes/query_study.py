@@ -36,9 +36,14 @@ from navidiff.train.loop import make_models, make_train_env
 from navidiff.train.rlhf import PreferenceFeedback, window_keys
 
 
+STUDY = ["experiment=navidiff", "algo=rlhf", "algo.num_envs=32", "algo.total_frames=32000"]  # issue 15's SAC-stage rollout
+
+
 def _cfg(overrides: list[str]):
+    """experiment=navidiff's feedback fields on the SAC stage's collection (32 envs, 320-frame batches, 32k frames:
+    the rollout docs/training.md's query-study table was measured on), then ``overrides``."""
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
-        return compose(config_name="config", overrides=["experiment=navidiff", *overrides])
+        return compose(config_name="config", overrides=[*STUDY, *overrides])
 
 
 def collect(checkpoint: str, overrides: list[str], cache: Path) -> list:

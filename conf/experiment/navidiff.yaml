@@ -1,14 +1,16 @@
 # @package _global_
 # NaviDIFF, the full pipeline: spatial-temporal encoder -> port-Hamiltonian layer -> leapfrog diffusion actor anchored
-# at the PH action and conditioned on I_C; PPO pre-training (node `pretrain`, NaviSTAR's PPO values), then RLHF: SAC
-# on a reward model learned from preferences (algo=rlhf, reward=preference). sweep=ablation keeps only the PPO stage.
+# at the PH action and conditioned on I_C; PPO pre-training (node `pretrain`, NaviSTAR's PPO values), then RLHF: PPO
+# on a reward model learned from preferences (algo=rlhf_ppo, reward=preference; the paper fine-tunes with SAC, which is
+# algo=rlhf: on this CPU budget SAC did not improve the preference terms even on the true reward, PPO did; docs/training.md
+# § Fine-tuning on PPO). sweep=ablation keeps only the PPO stage.
 #   python recipes/train.py experiment=navidiff      # outputs/navidiff/seed0/{pretrain/, labels.sqlite, policy.pt}
 defaults:  # experiment=navistar plus both stage swaps and the RLHF stage
   - navistar  # conf/experiment/navistar.yaml
   - /algo@pretrain: ppo  # the PPO pre-training stage (conf/algo/ppo.yaml at node `pretrain`)
   - override /model/ph: port_hamiltonian  # PH stage
   - override /model/actor: diffusion  # diffusion actor
-  - override /algo: rlhf  # SAC on the learned reward after pre-training
+  - override /algo: rlhf_ppo  # PPO on the learned reward after pre-training (algo=rlhf: the paper's SAC)
   - override /reward: preference  # teachers' true social reward = NaviSTAR's + preference terms
   - _self_  # fields below override
 experiment_name: navidiff  # run folder outputs/navidiff/seed<seed>, policy name in reports
@@ -23,13 +25,16 @@ model:  # I_C into every network that judges it (measured on Table P, seed 0: do
     init_reads_cond: true  # the LED initializer reads I_C too
   critic:  # conf/model/critic/value.yaml
     reads_preference: true  # V(s) reads the preference (the reward's preference terms depend on it)
-algo:  # the RLHF + SAC stage (conf/algo/rlhf.yaml; the PPO values above apply to `pretrain` only)
-  q_reads_preference: true  # each Q-network reads the preference
-  num_envs: 32  # envs stepped together by the SAC collector
-  total_frames: 32000  # frames of RLHF + SAC fine-tuning (3 feedback rounds x 100 labels at the rlhf.yaml schedule)
+algo:  # the RLHF stage (conf/algo/rlhf_ppo.yaml; the PPO values above apply to `pretrain` only). Set here because experiment=navistar's algo values (400k frames, ...) would win over the algo group's; issue 15's SAC stage is algo=rlhf algo.num_envs=32 algo.total_frames=32000
+  num_envs: 64  # envs per batch (64 x 25 = 1600 frames per iteration, as the PPO stage)
+  rollout_steps: 25  # steps per env per iteration (PPO)
+  total_frames: 64000  # frames of fine-tuning: 40 PPO iterations, 3 feedback rounds x 100 labels at the parts/feedback.yaml schedule (3200, 9600, 16000 frames), 48k frames on the last model
+  lr: 1.0e-3  # PPO Adam learning rate, decayed linearly to 0 over the stage (anneal_lr, as the PPO stage): measured on seed 1 (docs/training.md § Fine-tuning on PPO)
+  anneal_lr: true  # linear decay to 0 over the stage's frames
+  q_reads_preference: true  # with algo=rlhf (SAC): each Q-network reads the preference (PPO's critic reads it through model.critic above)
   # the learned reward (docs/training.md § Learned reward; the paper's reading, B-Pref's MLP replacing the env reward:
   # algo.learned_reward=all algo.reward_inputs=raw algo.reward_net=mlp algo.reward_lr=3e-4 algo.reward_epochs=50
-  # algo.reward_target_acc=0.97 algo.reward_patience=10): on the seed-0 PPO policy's data, 300 oracle labels gave it
+  # algo.reward_target_acc=0.97 algo.reward_patience=10 algo.reward_select=accuracy algo.best_by=return): on the seed-0 PPO policy's data, 300 oracle labels gave it
   # 0.78 agreement with the teacher on fresh pairs, below the env reward alone (0.89); this one 0.975
   learned_reward: residual  # reward = env reward + the model: the model learns only what the teacher adds
   reward_inputs: compliance  # the step's gap shortfall, speed deviation and wrong-side passes in the features
@@ -37,7 +42,8 @@ algo:  # the RLHF + SAC stage (conf/algo/rlhf.yaml; the PPO values above apply t
   reward_lr: 1.0e-2  # 3 weights from 0: a larger step than the MLP's 3e-4
   reward_epochs: 200  # at most (B-Pref's reward_update)
   reward_target_acc: 1.0  # no stop on accuracy (with the env reward in the logit, held-out accuracy starts near 1)
-  reward_patience: 30  # epochs without a better held-out accuracy
+  reward_patience: 30  # epochs without a better held-out score
+  reward_select: loss  # keep the epoch of the best held-out Bradley-Terry loss: with held-out accuracy (B-Pref's) the fit stopped where accuracy first saturated, the distance weight at 1/10 of the teacher's (seed 1: -0.24 vs -2.5 per m and step), and PPO on that reward went closer to people (docs/training.md § Learned reward)
 env:  # per-episode preferences so that I_C varies and the teachers' preference terms matter
   preference:  # drawn per episode (conf/env/navistar.yaml documents the fields)
     social_distance_range: [0.2, 0.6]  # m
