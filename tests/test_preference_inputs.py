@@ -72,7 +72,7 @@ def test_value_critic_reads_the_preference_only_when_asked(share):
 
 def test_sac_q_networks_read_the_preference_only_when_asked():
     for reads in (False, True):
-        cfg, env, actor, _ = _setup("navidiff", f"algo.q_reads_preference={str(reads).lower()}")
+        cfg, env, actor, _ = _setup("navidiff", "algo=rlhf", f"algo.q_reads_preference={str(reads).lower()}")  # SAC's Q
         q = make_qvalue(cfg, env)
         assert (keys.PREFERENCE in q.in_keys) is reads
         td = _deterministic(actor, env.reset())
