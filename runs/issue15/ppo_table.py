@@ -1,0 +1,57 @@
+"""Issue 15 with the RLHF stage on PPO (runs/issue15/ppo_arms.sh, eval_ppo_arms.sh): per seed the PPO stage and the
+same fine-tuning on the learned reward (RLHF), the teachers' true reward (oracle) and the env reward; test success at
+5 / 10 / 15 humans (500 episodes each at eval.test_preference) and, on the same 500 scenes at 10 humans with each
+episode's drawn preference, the preference cost and compliance metrics; "better" / "worse": the 95 % intervals do not
+overlap those of the PPO stage.
+
+    python runs/issue15/ppo_table.py [seeds...]
+"""
+import json
+import sys
+from pathlib import Path
+
+O = Path("outputs/issue15")
+ARMS = [("PPO stage", O / "accept/navidiff/seed{s}/pretrain", O / "accept_pref/seed{s}/ppo"),
+        ("RLHF (learned reward)", O / "rlhf_ppo/ppo_residual/seed{s}", O / "rlhf_ppo_pref/seed{s}/residual"),
+        ("true reward (oracle)", O / "rlhf_ppo/ppo_oracle/seed{s}", O / "rlhf_ppo_pref/seed{s}/oracle"),
+        ("env reward", O / "rlhf_ppo/ppo_env/seed{s}", O / "rlhf_ppo_pref/seed{s}/env")]
+METRICS = [("preference_cost", "-"), ("distance_compliance", "+"), ("speed_error", "-"), ("side_compliance", "+"),
+           ("social_score", "+"), ("success_rate", "+")]
+
+
+def load(path: Path) -> dict | None:
+    f = path / "metrics.json"
+    return json.loads(f.read_text()) if f.exists() else None
+
+
+def cell(d: dict, k: str) -> str:
+    v, ci = d.get(k), d.get(k + "_ci") or [None, None]
+    return "n/a" if v is None else f"{v:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]"
+
+
+def mark(a: dict, b: dict, k: str, sign: str) -> str:
+    ca, cb = a.get(k + "_ci"), b.get(k + "_ci")
+    if not ca or not cb or None in ca or None in cb:
+        return ""
+    if ca[0] > cb[1]:
+        return "better" if sign == "+" else "worse"
+    if ca[1] < cb[0]:
+        return "worse" if sign == "+" else "better"
+    return "~"
+
+
+print("| seed | arm | tested | SR 5 / 10 / 15 (test) | " + " | ".join(f"{k} (drawn prefs, 10 humans)" for k, _ in METRICS)
+      + " |")
+print("|---" * (4 + len(METRICS)) + "|")
+for s in sys.argv[1:] or ["0", "1", "2"]:
+    base = None
+    for name, run, pref in ARMS:
+        test, drawn = load(Path(str(run).format(s=s))), load(Path(str(pref).format(s=s)))
+        if test is None:
+            continue
+        p = drawn["settings"]["10"] if drawn else {}
+        base = p if base is None else base
+        marks = [mark(p, base, k, sign) if p is not base else "" for k, sign in METRICS]
+        sr = " / ".join(f"{100 * test['settings'][h]['success_rate']:.1f}" for h in ("5", "10", "15"))
+        print(f"| {s} | {name} | {test.get('tested') or 'policy.pt'} | {sr} | "
+              + " | ".join(f"{cell(p, k)} {m}".strip() for (k, _), m in zip(METRICS, marks)) + " |")
