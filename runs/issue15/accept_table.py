@@ -7,27 +7,12 @@ import json
 import sys
 from pathlib import Path
 
+from table_cells import cell, mark as better
+
 root = Path(sys.argv[1] if len(sys.argv) > 1 else "outputs/issue15/accept/navidiff")
 pref = Path(sys.argv[2] if len(sys.argv) > 2 else "outputs/issue15/accept_pref")
 METRICS = [("success_rate", "+"), ("social_score", "+"), ("preference_cost", "-"), ("distance_compliance", "+"),
            ("speed_error", "-"), ("side_compliance", "+")]
-
-
-def cell(d, k):
-    v, ci = d.get(k), d.get(k + "_ci") or [None, None]
-    return "n/a" if v is None else f"{v:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]"
-
-
-def better(a, b, k, sign):
-    """'better' / 'worse' when the 95 % intervals do not overlap, else '~'."""
-    ca, cb = a.get(k + "_ci"), b.get(k + "_ci")
-    if not ca or not cb or None in ca or None in cb:
-        return ""
-    if ca[0] > cb[1]:
-        return "better" if sign == "+" else "worse"
-    if ca[1] < cb[0]:
-        return "worse" if sign == "+" else "better"
-    return "~"
 
 
 print("| seed | stage | tested | SR10 (test pref) | " + " | ".join(f"{k} (drawn prefs)" for k, _ in METRICS) + " |")

@@ -10,6 +10,8 @@ import json
 import sys
 from pathlib import Path
 
+from table_cells import cell, mark
+
 O = Path("outputs/issue15")
 ARMS = [("PPO stage", O / "accept/navidiff/seed{s}/pretrain", O / "accept_pref/seed{s}/ppo"),
         ("RLHF (learned reward)", O / "rlhf_ppo/ppo_residual/seed{s}", O / "rlhf_ppo_pref/seed{s}/residual"),
@@ -22,22 +24,6 @@ METRICS = [("preference_cost", "-"), ("distance_compliance", "+"), ("speed_error
 def load(path: Path) -> dict | None:
     f = path / "metrics.json"
     return json.loads(f.read_text()) if f.exists() else None
-
-
-def cell(d: dict, k: str) -> str:
-    v, ci = d.get(k), d.get(k + "_ci") or [None, None]
-    return "n/a" if v is None else f"{v:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]"
-
-
-def mark(a: dict, b: dict, k: str, sign: str) -> str:
-    ca, cb = a.get(k + "_ci"), b.get(k + "_ci")
-    if not ca or not cb or None in ca or None in cb:
-        return ""
-    if ca[0] > cb[1]:
-        return "better" if sign == "+" else "worse"
-    if ca[1] < cb[0]:
-        return "worse" if sign == "+" else "better"
-    return "~"
 
 
 print("| seed | arm | tested | SR 5 / 10 / 15 (test) | " + " | ".join(f"{k} (drawn prefs, 10 humans)" for k, _ in METRICS)

@@ -7,17 +7,14 @@ import json
 import sys
 from pathlib import Path
 
+from table_cells import cell
+
 O = Path("outputs/issue15")
 ARMS = [("PPO stage", O / "accept/navidiff/seed{s}/pretrain", O / "accept_pref/seed{s}/ppo"),
         ("SAC on env reward", O / "scope4/ctl_env/seed{s}", O / "scope4_pref/seed{s}/env"),
         ("SAC on true reward (oracle)", O / "scope4/ctl_oracle/seed{s}", O / "scope4_pref/seed{s}/oracle"),
         ("SAC on learned reward (RLHF)", O / "accept/navidiff/seed{s}", O / "accept_pref/seed{s}/rlhf")]
 KEYS = ["preference_cost", "distance_compliance", "speed_error", "side_compliance", "social_score"]
-
-
-def cell(d, k):
-    v, ci = d.get(k), d.get(k + "_ci") or [None, None]
-    return "n/a" if v is None else f"{v:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]"
 
 
 print("| seed | arm | tested | SR 5 / 10 / 15 (test) | " + " | ".join(KEYS) + " (drawn prefs, 10 humans) |")
