@@ -6,11 +6,10 @@ overlap those of the PPO stage.
 
     python runs/issue15/ppo_table.py [seeds...]
 """
-import json
 import sys
 from pathlib import Path
 
-from table_cells import cell, mark
+from table_cells import arm_rows
 
 O = Path("outputs/issue15")
 ARMS = [("PPO stage", O / "accept/navidiff/seed{s}/pretrain", O / "accept_pref/seed{s}/ppo"),
@@ -21,23 +20,8 @@ METRICS = [("preference_cost", "-"), ("distance_compliance", "+"), ("speed_error
            ("social_score", "+"), ("success_rate", "+")]
 
 
-def load(path: Path) -> dict | None:
-    f = path / "metrics.json"
-    return json.loads(f.read_text()) if f.exists() else None
-
-
 print("| seed | arm | tested | SR 5 / 10 / 15 (test) | " + " | ".join(f"{k} (drawn prefs, 10 humans)" for k, _ in METRICS)
       + " |")
 print("|---" * (4 + len(METRICS)) + "|")
-for s in sys.argv[1:] or ["0", "1", "2"]:
-    base = None
-    for name, run, pref in ARMS:
-        test, drawn = load(Path(str(run).format(s=s))), load(Path(str(pref).format(s=s)))
-        if test is None:
-            continue
-        p = drawn["settings"]["10"] if drawn else {}
-        base = p if base is None else base
-        marks = [mark(p, base, k, sign) if p is not base else "" for k, sign in METRICS]
-        sr = " / ".join(f"{100 * test['settings'][h]['success_rate']:.1f}" for h in ("5", "10", "15"))
-        print(f"| {s} | {name} | {test.get('tested') or 'policy.pt'} | {sr} | "
-              + " | ".join(f"{cell(p, k)} {m}".strip() for (k, _), m in zip(METRICS, marks)) + " |")
+for row in arm_rows(ARMS, METRICS, sys.argv[1:] or ["0", "1", "2"], compare=True):
+    print(row)

@@ -3,11 +3,10 @@ the learned reward (the acceptance run); test success at 10 humans and the drawn
 
     python runs/issue15/scope4_table.py [seeds...]
 """
-import json
 import sys
 from pathlib import Path
 
-from table_cells import cell
+from table_cells import arm_rows
 
 O = Path("outputs/issue15")
 ARMS = [("PPO stage", O / "accept/navidiff/seed{s}/pretrain", O / "accept_pref/seed{s}/ppo"),
@@ -19,12 +18,5 @@ KEYS = ["preference_cost", "distance_compliance", "speed_error", "side_complianc
 
 print("| seed | arm | tested | SR 5 / 10 / 15 (test) | " + " | ".join(KEYS) + " (drawn prefs, 10 humans) |")
 print("|---" * (4 + len(KEYS)) + "|")
-for s in sys.argv[1:] or ["1"]:
-    for name, run, pref in ARMS:
-        run, pref = Path(str(run).format(s=s)), Path(str(pref).format(s=s))
-        if not (run / "metrics.json").exists():
-            continue
-        t = json.loads((run / "metrics.json").read_text())
-        p = json.loads((pref / "metrics.json").read_text())["settings"]["10"] if (pref / "metrics.json").exists() else {}
-        sr = " / ".join(f"{100 * t['settings'][h]['success_rate']:.1f}" for h in ("5", "10", "15"))
-        print(f"| {s} | {name} | {t.get('tested')} | {sr} | " + " | ".join(cell(p, k) for k in KEYS) + " |")
+for row in arm_rows(ARMS, [(k, "") for k in KEYS], sys.argv[1:] or ["1"], compare=False):
+    print(row)

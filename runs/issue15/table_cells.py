@@ -19,3 +19,29 @@ def mark(a: dict, b: dict, k: str, sign: str) -> str:
     if ca[1] < cb[0]:
         return "worse" if sign == "+" else "better"
     return "~"
+
+
+def arm_rows(arms: list, metrics: list, seeds: list, compare: bool):
+    """Table rows ``| seed | arm | tested | SR 5 / 10 / 15 | metric cells |`` per seed and arm: ``arms`` are
+    (name, run folder, drawn-preference folder) with ``{s}`` for the seed, ``metrics`` (key, sign) pairs read at
+    10 humans from the drawn-preference metrics.json; an arm without a finished run is left out. ``compare``:
+    each cell after the first arm's row carries `mark` against that first arm."""
+    import json
+    from pathlib import Path
+
+    def load(path: Path) -> dict | None:
+        f = path / "metrics.json"
+        return json.loads(f.read_text()) if f.exists() else None
+
+    for s in seeds:
+        base = None
+        for name, run, pref in arms:
+            test, drawn = load(Path(str(run).format(s=s))), load(Path(str(pref).format(s=s)))
+            if test is None:
+                continue
+            p = drawn["settings"]["10"] if drawn else {}
+            base = p if base is None else base
+            marks = [mark(p, base, k, sign) if compare and p is not base else "" for k, sign in metrics]
+            sr = " / ".join(f"{100 * test['settings'][h]['success_rate']:.1f}" for h in ("5", "10", "15"))
+            yield (f"| {s} | {name} | {test.get('tested')} | {sr} | "
+                   + " | ".join(f"{cell(p, k)} {m}".strip() for (k, _), m in zip(metrics, marks)) + " |")

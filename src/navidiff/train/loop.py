@@ -100,9 +100,6 @@ def validate(policy: TensorDictModule, cfg: DictConfig, episodes: int, humans: i
     return summary
 
 
-TERMS = ("env", "dist", "speed", "speed_rel", "side")  # `validation_terms` keys
-
-
 def validation_terms(record: dict[str, Any], values: dict[str, Any], gamma: float) -> dict[str, float]:
     """Means over the episodes of the discounted sums (`navidiff.eval.metrics.discounted_return`'s discount)
     of the env reward (``env`` = the mean ``discounted_return``) and of each preference term of
