@@ -186,7 +186,7 @@ class PreferenceFeedback:
                           + ("the previous model's rewards" if self.trained else "the env reward"),
                           RuntimeWarning, stacklevel=2)
         stats.update({"rlhf_round": self.rounds, "rlhf_labels": self.labels_total(), "rlhf_new_labels": new,
-                      "rlhf_fitted": float(bool(stats)), **outcomes,
+                      "rlhf_fitted": float(bool(stats)), **outcomes, "rlhf_teacher_accuracy": self.teacher_accuracy(),
                       **dict(zip(("rlhf_oracle_agreement", "rlhf_env_agreement"), self.agreements())),
                       "rlhf_seconds": time.perf_counter() - t0})
         return stats
