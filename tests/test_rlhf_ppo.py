@@ -113,3 +113,28 @@ def test_critic_only_update_moves_the_critic_alone(tmp_path) -> None:
     update(batch.clone(), loss, gae, optim, cfg.algo, torch.Generator().manual_seed(0), make_eps_aux_loss(actor))
     assert any(not torch.equal(a, b) for a, b in zip(before_actor, actor.parameters()))
     env.close()
+
+
+def test_init_optimizer_carries_adams_moments_with_this_stages_lr(tmp_path, monkeypatch) -> None:
+    """algo.init_optimizer=true: the fine-tuning stage's Adam continues the PPO stage's (each parameter's step
+    count goes on from the source checkpoint's, here 2 PPO-stage iterations x 5 epochs x 2 minibatches = 20, by 10 per
+    iteration) at this stage's lr; a fresh one would count from 0. An optimizer that does not fit, and a value
+    that is not a bool, are refused naming the field."""
+    from navidiff.objectives.ppo import check_algo
+    from navidiff.train.on_policy import warm_start_optimizer
+
+    monkeypatch.setenv("WANDB_MODE", "disabled")
+    run = tmp_path / "run"
+    run_training(_cfg(f"run_dir={run}", "algo.init_optimizer=true", "algo.lr=2e-4", "train.max_iterations=2"))
+    pre = load_checkpoint(run / "pretrain" / "checkpoint.pt")["optimizer"]
+    fine = load_checkpoint(run / "checkpoint.pt")["optimizer"]
+    steps = lambda opt: {int(s["step"]) for s in opt["state"].values()}  # noqa: E731
+    assert steps(pre) == {20} and steps(fine) == {40}  # 2 fine-tuning iterations (train.max_iterations=2)
+    for k in fine["state"]:
+        assert not torch.equal(fine["state"][k]["exp_avg_sq"], torch.zeros_like(fine["state"][k]["exp_avg_sq"]))
+    assert [g["lr"] for g in fine["param_groups"]] == [pytest.approx(2e-4 * (1 - 40 / 800))]  # iteration 2 of 20, annealed
+    small = torch.optim.Adam([torch.nn.Parameter(torch.zeros(3))], lr=1e-3)
+    with pytest.raises(ValueError, match=r"algo.init_optimizer=true: the optimizer of algo.init_from='src.pt'"):
+        warm_start_optimizer(small, {"optimizer": pre}, "src.pt", _cfg().algo)
+    with pytest.raises(ValueError, match=r"algo.init_optimizer='yes'"):
+        check_algo(_cfg("algo.init_optimizer=yes").algo)

@@ -9,6 +9,7 @@ defaults:  # PPO's fields first, then the feedback fields
   - _self_  # the fields below override / extend them
 name: rlhf_ppo  # algorithm name: recipes/train.py dispatches on it
 init_from: null  # checkpoint the actor and critic start from (the pipeline sets it to its PPO stage's checkpoint)
+init_optimizer: false  # true: Adam's moments and step counts from init_from's checkpoint too (lr and eps this stage's); false: a fresh Adam, whose first steps move every weight by about lr
 num_envs: 64  # as the PPO stage of experiment=navidiff
 rollout_steps: 25  # 1600 frames per iteration, as the PPO stage
 total_frames: 64000  # frames of fine-tuning (40 iterations): 3 feedback rounds at the feedback.yaml schedule, then 48k frames on the last model

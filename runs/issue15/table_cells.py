@@ -21,11 +21,12 @@ def mark(a: dict, b: dict, k: str, sign: str) -> str:
     return "~"
 
 
-def arm_rows(arms: list, metrics: list, seeds: list, compare: bool):
+def arm_rows(arms: list, metrics: list, seeds: list, compare: bool, extra=None):
     """Table rows ``| seed | arm | tested | SR 5 / 10 / 15 | metric cells |`` per seed and arm: ``arms`` are
     (name, run folder, drawn-preference folder) with ``{s}`` for the seed, ``metrics`` (key, sign) pairs read at
     10 humans from the drawn-preference metrics.json; an arm without a finished run is left out. ``compare``:
-    each cell after the first arm's row carries `mark` against that first arm."""
+    each cell after the first arm's row carries `mark` against that first arm. ``extra(run folder)``: more cells
+    appended to each row (a list of strings)."""
     import json
     from pathlib import Path
 
@@ -43,5 +44,6 @@ def arm_rows(arms: list, metrics: list, seeds: list, compare: bool):
             base = p if base is None else base
             marks = [mark(p, base, k, sign) if compare and p is not base else "" for k, sign in metrics]
             sr = " / ".join(f"{100 * test['settings'][h]['success_rate']:.1f}" for h in ("5", "10", "15"))
+            more = [] if extra is None else extra(Path(str(run).format(s=s)))
             yield (f"| {s} | {name} | {test.get('tested')} | {sr} | "
-                   + " | ".join(f"{cell(p, k)} {m}".strip() for (k, _), m in zip(metrics, marks)) + " |")
+                   + " | ".join([f"{cell(p, k)} {m}".strip() for (k, _), m in zip(metrics, marks)] + more) + " |")

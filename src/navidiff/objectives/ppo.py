@@ -66,6 +66,9 @@ def check_algo(algo_cfg: DictConfig | Mapping[str, Any]) -> None:
     warm = a.get("critic_warmup_frames", 0)
     if isinstance(warm, bool) or not isinstance(warm, int) or warm < 0:
         _fail("critic_warmup_frames", warm, "must be an integer >= 0 (frames of critic-only updates at the start)")
+    if not isinstance(a.get("init_optimizer", False), bool):
+        _fail("init_optimizer", a.get("init_optimizer"), "must be true or false (with init_from: start from the source "
+              "checkpoint's Adam moments)")
     if a["clip_value"] is not None and float(a["clip_value"]) <= 0.0:
         _fail("clip_value", a["clip_value"], "must be > 0, or null for the unclipped value loss")
     for field in ("lr", "adam_eps", "max_grad_norm"):

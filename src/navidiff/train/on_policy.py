@@ -56,6 +56,20 @@ def make_optimizer(algo: DictConfig, loss: torch.nn.Module) -> torch.optim.Adam:
     return torch.optim.Adam(loss.parameters(), lr=float(algo.lr), eps=float(algo.adam_eps))
 
 
+def warm_start_optimizer(optim: torch.optim.Adam, src: dict[str, Any], init: str, algo: DictConfig) -> None:
+    """``algo.init_optimizer``: Adam's state (moments, step counts) from the warm-start checkpoint ``src``, with this
+    stage's ``lr`` and ``adam_eps``. A fresh Adam's first steps move every weight by about lr whatever its gradient
+    (m / sqrt(v) = sign(g) after one step); carried moments scale each step to the gradients the source run saw.
+    A checkpoint whose optimizer does not fit (other parameters) raises naming it."""
+    try:
+        optim.load_state_dict(src["optimizer"])
+    except (KeyError, ValueError) as err:
+        raise ValueError(f"algo.init_optimizer=true: the optimizer of algo.init_from={init!r} does not fit this "
+                         f"stage's parameters ({err}); use the source run's model.* settings or init_optimizer=false") from None
+    for g in optim.param_groups:
+        g["lr"], g["eps"] = float(algo.lr), float(algo.adam_eps)
+
+
 def make_collector(env: EnvBase, actor: TensorDictModule, algo: DictConfig, total_frames: int) -> Collector:
     """Single-process `Collector` of ``num_envs x rollout_steps`` frames per batch, sampling actions."""
     return Collector(env, actor, frames_per_batch=frames_per_batch(algo), total_frames=int(total_frames),
@@ -154,8 +168,12 @@ def run_ppo(cfg: DictConfig, feedback: Any = None) -> dict[str, Any]:
     elif algo.get("init_from") or tr.get("init_from"):
         init = str(algo.get("init_from") or tr.init_from)
         src = warm_start(init, {"actor": actor, "critic": critic})
+        if algo.get("init_optimizer", False):
+            warm_start_optimizer(optim, src, init, algo)
         print(f"warm start: actor and critic from {init} ({int(src['frames'])} frames, "
-              f"iteration {int(src['iteration'])}); optimizer and counters start fresh", flush=True)
+              f"iteration {int(src['iteration'])}); "
+              + ("Adam's moments from it, lr and counters this stage's" if algo.get("init_optimizer", False)
+                 else "optimizer and counters start fresh"), flush=True)
     OmegaConf.save(cfg, run_dir / "config.yaml")
     logger = make_logger(cfg.logger, run_dir, cfg, state=state["logger"])
     logger.truncate(state["iteration"])  # drop rows after the checkpoint (all of them when starting over)
