@@ -13,7 +13,7 @@ init_optimizer: false  # true: Adam's moments and step counts from init_from's c
 num_envs: 64  # as the PPO stage of experiment=navidiff
 rollout_steps: 25  # 1600 frames per iteration, as the PPO stage
 total_frames: 64000  # frames of fine-tuning (40 iterations): 3 feedback rounds at the feedback.yaml schedule, then 48k frames on the last model
-lr: 1.0e-3  # Adam learning rate, decayed linearly to 0 over the stage (anneal_lr), as experiment=navidiff's PPO stage starts
+lr: 3.0e-4  # Adam learning rate, decayed linearly to 0 over the stage (anneal_lr); as experiment=navidiff (1e-3, where its PPO stage starts, shook the warm-started policy: docs/training.md § Fine-tuning on PPO)
 anneal_lr: true  # linear decay to 0 over total_frames
 critic_warmup_frames: 0  # frames of critic-only updates first (the actor, and an encoder it shares with the critic, wait); 16000 = until the last of the 3 feedback rounds was tried on seed 1 and not kept: on the true reward it ended at preference cost 0.267 against 0.224 without (docs/training.md § Fine-tuning on PPO)
 val_episodes: 500  # validation episodes (as algo=rlhf)
