@@ -168,11 +168,12 @@ def run_ppo(cfg: DictConfig, feedback: Any = None) -> dict[str, Any]:
     elif algo.get("init_from") or tr.get("init_from"):
         init = str(algo.get("init_from") or tr.init_from)
         src = warm_start(init, {"actor": actor, "critic": critic})
-        if algo.get("init_optimizer", False):
+        carry = bool(algo.get("init_optimizer", False))
+        if carry:
             warm_start_optimizer(optim, src, init, algo)
         print(f"warm start: actor and critic from {init} ({int(src['frames'])} frames, "
               f"iteration {int(src['iteration'])}); "
-              + ("Adam's moments from it, lr and counters this stage's" if algo.get("init_optimizer", False)
+              + ("Adam's moments from it, lr and counters this stage's" if carry
                  else "optimizer and counters start fresh"), flush=True)
     OmegaConf.save(cfg, run_dir / "config.yaml")
     logger = make_logger(cfg.logger, run_dir, cfg, state=state["logger"])
