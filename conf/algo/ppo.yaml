@@ -21,3 +21,4 @@ adam_eps: 1.0e-5  # Adam epsilon (NaviSTAR)
 max_grad_norm: 0.5  # gradient-norm clip over actor + critic parameters together (NaviSTAR max_grad_norm)
 anneal_lr: false  # true: lr decays linearly to 0 over total_frames (NaviSTAR keeps it constant)
 value_pass: one  # one: V(s') reused from the next step's V(s) where the episode goes on (one critic pass, the same values to float rounding); two: torchrl's separate pass over the next states
+train_reward: env  # env: the env reward (env.reward, NaviSTAR's; the paper's PPO stage); preference: the teachers' true social reward, env reward - dt (w_dist shortfall + w_speed speed deviation + w_side wrong-side humans) with the preference_reward weights (navidiff.train.true_reward; docs/training.md § The pre-training reward)

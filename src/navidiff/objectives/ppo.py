@@ -74,6 +74,15 @@ def check_algo(algo_cfg: DictConfig | Mapping[str, Any]) -> None:
     for field in ("lr", "adam_eps", "max_grad_norm"):
         if not float(a[field]) > 0.0:
             _fail(field, a[field], "must be > 0")
+    from navidiff.train.true_reward import TRAIN_REWARDS
+
+    train_reward = a.get("train_reward", "env")
+    if train_reward not in TRAIN_REWARDS:
+        _fail("train_reward", train_reward, f"allowed: {', '.join(TRAIN_REWARDS)} (the env reward, or the teachers' "
+              "true social reward: env reward + preference_reward terms)")
+    if train_reward != "env" and a.get("name") == "rlhf_ppo":
+        _fail("train_reward", train_reward, "algo=rlhf_ppo trains on its feedback's reward: must be env (the "
+              "teachers' true reward there is algo.learned_reward=oracle)")
     if a.get("value_pass", "one") not in VALUE_PASSES:
         _fail("value_pass", a.get("value_pass"), f"allowed: {', '.join(VALUE_PASSES)}")
 

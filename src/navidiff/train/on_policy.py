@@ -121,7 +121,8 @@ def update(batch: TensorDictBase, loss: Any, gae: Any, optim: torch.optim.Optimi
 def run_ppo(cfg: DictConfig, feedback: Any = None) -> dict[str, Any]:
     """Trains (or resumes) the run ``cfg.run_dir``; returns a summary of the run.
 
-    ``feedback`` (`navidiff.train.rlhf.PreferenceFeedback`, ``algo=rlhf_ppo``): every collected batch goes
+    ``feedback`` (`navidiff.train.rlhf.PreferenceFeedback`, ``algo=rlhf_ppo``; or, with ``algo.train_reward:
+    preference``, `navidiff.train.true_reward.TrueReward`, the teachers' true reward): every collected batch goes
     through its ``on_batch`` (kept for segments, relabelled by the current reward model), then its feedback
     round when due (``maybe_update``; a fitted model relabels that batch too) before the PPO update; its
     state is checkpointed; validation scores candidates by its ``trained_return``. With ``algo.init_from``
@@ -131,6 +132,10 @@ def run_ppo(cfg: DictConfig, feedback: Any = None) -> dict[str, Any]:
     apply_threads(cfg)
     check_algo(cfg.algo)
     seed, algo, tr = check_seed(cfg), cfg.algo, cfg.train
+    if feedback is None and algo.get("train_reward", "env") == "preference":  # the true social reward, no labels
+        from navidiff.train.true_reward import TrueReward
+
+        feedback = TrueReward(cfg)
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(seed)

@@ -42,7 +42,8 @@ from navidiff.rlhf.reward_model import (
     NETS, SELECT_BY, RewardModel, RewardRelabel, feature_layout, keep_outcomes, relabel_buffer,
 )
 from navidiff.rlhf.segments import ABSORBING, STATE_KEYS, episodes_from_rollout, sample_segments
-from navidiff.rlhf.teachers import SocialRewardConfig, make_teacher, social_reward
+from navidiff.rlhf.teachers import make_teacher, social_reward
+from navidiff.train.true_reward import keep_env_reward, relabel_true, social_config, true_return
 
 __all__ = ["PreferenceFeedback", "check_rlhf", "run_rlhf", "window_keys"]
 
@@ -108,8 +109,7 @@ class PreferenceFeedback:
         algo = cfg.algo
         check_rlhf(algo)
         self.algo, self.seed = algo, int(cfg.seed)
-        weights = dict(cfg.get("preference_reward") or {})
-        self.social = SocialRewardConfig(**weights, dt=float(cfg.env.time_step))
+        self.social = social_config(cfg)
         self.teacher = None if algo.teacher == "human" else make_teacher(algo.teacher)
         self.oracle = make_teacher("oracle")
         Path(str(algo.label_store)).parent.mkdir(parents=True, exist_ok=True)
@@ -139,15 +139,11 @@ class PreferenceFeedback:
         """Keeps the batch's steps for segment cutting; relabels its reward once a model exists."""
         keep = batch.select(*window_keys()).clone()
         self.window.append(keep)
-        batch.set((keys.NEXT, keys.ENV_REWARD), batch.get((keys.NEXT, keys.REWARD)).clone())  # before any relabel
+        keep_env_reward(batch)  # before any relabel
         while sum(w.shape[-1] for w in self.window) - self.window[0].shape[-1] >= self.window_steps:
             self.window.pop(0)
         if self.baseline == "oracle":
-            nxt = batch.get(keys.NEXT)
-            steps = batch.select(*STATE_KEYS).set(keys.ACTION, nxt.get(keys.ROBOT_STATE)[..., 2:4])
-            steps.set(keys.REWARD, nxt.get(keys.REWARD).reshape(batch.batch_size))
-            true = social_reward(steps, self.social)
-            batch.set((keys.NEXT, keys.REWARD), true.reshape(nxt.get(keys.REWARD).shape))
+            relabel_true(batch, self.social)
         elif self.trained:
             self._relabel(batch)
         return batch
@@ -254,9 +250,7 @@ class PreferenceFeedback:
         if self.baseline == "env":
             return float(terms["env"])
         if self.baseline == "oracle":
-            w = self.social
-            return float(terms["env"] - w.dt * (w.w_dist * terms["dist"] + w.w_speed * terms["speed"]
-                                                + w.w_side * terms["side"]))
+            return true_return(terms, self.social)
         if not (self.residual and self.model.config["net"] == "linear"):
             raise ValueError("trained_return: needs learned_reward=residual with reward_net=linear (or env / oracle)")
         layout = feature_layout(self.model.config["k"], True)["compliance"]

@@ -1,0 +1,77 @@
+"""PPO on the teachers' true social reward (``algo.train_reward: preference``), and the pieces of it that the
+feedback stage's ``oracle`` control shares (`navidiff.train.rlhf.PreferenceFeedback`).
+
+The true social reward of a step (``navidiff-pref-v1``, `navidiff.rlhf.teachers.social_reward`) is the env
+reward minus ``dt (w_dist dist + w_speed speed + w_side side)``: the preferred gap's shortfall, the deviation
+from the preferred speed and the humans close ahead on the wrong side, with the ``preference_reward``
+weights of the config (``reward=preference``). With ``train_reward: preference`` the PPO stage trains on it
+instead of the env reward alone (the paper's PPO stage trains on the env reward: ``train_reward: env``), so
+that pre-training itself rewards following I_C (docs/training.md § The pre-training reward).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+from omegaconf import DictConfig
+from tensordict import TensorDictBase
+
+from navidiff import keys
+from navidiff.rlhf.segments import STATE_KEYS
+from navidiff.rlhf.teachers import SocialRewardConfig, social_reward
+
+__all__ = ["TRAIN_REWARDS", "TrueReward", "relabel_true", "social_config", "true_return"]
+
+TRAIN_REWARDS = ("env", "preference")  # algo.train_reward of a PPO stage
+
+
+def social_config(cfg: DictConfig) -> SocialRewardConfig:
+    """The teachers' weights (``cfg.preference_reward``, defaults where absent) at the env's time step."""
+    return SocialRewardConfig(**dict(cfg.get("preference_reward") or {}), dt=float(cfg.env.time_step))
+
+
+def keep_env_reward(batch: TensorDictBase) -> TensorDictBase:
+    """Copies a collected batch's ``("next", "reward")`` to ``("next", "env_reward")`` (before any relabel)."""
+    return batch.set((keys.NEXT, keys.ENV_REWARD), batch.get((keys.NEXT, keys.REWARD)).clone())
+
+
+def relabel_true(batch: TensorDictBase, social: SocialRewardConfig) -> TensorDictBase:
+    """``("next", "reward")`` of a collected (B, T) batch <- the true social reward of each step, from the pre-action
+    state and the executed velocity (the next robot state's vx, vy); the env reward must be kept already."""
+    nxt = batch.get(keys.NEXT)
+    env_r = nxt.get(keys.ENV_REWARD)
+    steps = batch.select(*STATE_KEYS).set(keys.ACTION, nxt.get(keys.ROBOT_STATE)[..., 2:4])
+    steps.set(keys.REWARD, env_r.reshape(batch.batch_size))
+    return batch.set((keys.NEXT, keys.REWARD), social_reward(steps, social).reshape(env_r.shape))
+
+
+def true_return(terms: dict[str, float], social: SocialRewardConfig) -> float:
+    """The discounted true social return of a validation rollout's `navidiff.train.loop.validation_terms`."""
+    return float(terms["env"] - social.dt * (social.w_dist * terms["dist"] + social.w_speed * terms["speed"]
+                                             + social.w_side * terms["side"]))
+
+
+class TrueReward:
+    """The `navidiff.train.on_policy.run_ppo` reward hook of ``algo.train_reward: preference``: every batch is
+    relabelled with the true social reward before its advantages (the env reward kept at
+    ``("next", "env_reward")``); validation's trained return is the true one. No labels, no model, no state."""
+
+    def __init__(self, cfg: DictConfig) -> None:
+        self.social = social_config(cfg)
+
+    def on_batch(self, batch: TensorDictBase) -> TensorDictBase:
+        return relabel_true(keep_env_reward(batch), self.social)
+
+    def maybe_update(self, frames: int, buffer: Any) -> dict[str, float]:
+        return {}
+
+    def relabel(self, batch: TensorDictBase) -> TensorDictBase:
+        return batch
+
+    def trained_return(self, terms: dict[str, float]) -> float:
+        return true_return(terms, self.social)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        pass

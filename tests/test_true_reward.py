@@ -1,0 +1,81 @@
+"""algo.train_reward=preference: a PPO stage trained on the teachers' true social reward (no labels)."""
+from __future__ import annotations
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from navidiff import keys
+from navidiff.rlhf.teachers import social_reward
+from navidiff.train.pipeline import run_training
+from navidiff.train.true_reward import social_config, true_return
+
+from conftest import REPO_ROOT
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+TINY_PPO = ["experiment=navidiff", "algo=ppo", "pretrain=null", "env=tiny", "env.num_humans=3",
+            "model.encoder.d_model=16", "model.actor.hidden=64", "algo.num_envs=4", "algo.rollout_steps=10",
+            "algo.total_frames=120", "eval.episodes=4", "eval.humans=[3]", "eval.bootstrap=10",
+            "train.progress=false", "train.eval_every=3", "train.eval_episodes=4", "train.final_eval=false",
+            "logger=csv", "env.preference.social_distance_range=[0.5,1.5]", "env.preference.sides=[-1,1]"]
+
+
+def _cfg(*extra: str):
+    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+        return compose(config_name="config", overrides=[*TINY_PPO, *extra])
+
+
+def _batches(tmp_path, monkeypatch, *extra: str) -> list:
+    import navidiff.train.on_policy as on_policy
+
+    monkeypatch.setenv("WANDB_MODE", "disabled")
+    seen = []
+    real_update = on_policy.update
+
+    def spy(batch, *args, **kwargs):  # the batch GAE and the PPO loss read
+        seen.append(batch.clone())
+        return real_update(batch, *args, **kwargs)
+
+    monkeypatch.setattr(on_policy, "update", spy)
+    result = run_training(_cfg(f"run_dir={tmp_path / 'run'}", *extra))
+    assert result["finished"] and len(seen) == 3
+    return seen
+
+
+def test_ppo_trains_on_the_true_social_reward_of_each_step(tmp_path, monkeypatch) -> None:
+    """Every batch PPO updates on carries, per step, the env reward minus dt x the weighted preference terms
+    (recomputed here from the stored pre-action state and the executed velocity); the env reward is kept."""
+    cfg = _cfg()
+    social = social_config(cfg)
+    assert (social.w_dist, social.w_speed, social.w_side, social.dt) == (10.0, 1.0, 1.0, cfg.env.time_step)
+    for batch in _batches(tmp_path, monkeypatch, "algo.train_reward=preference"):
+        nxt = batch["next"]
+        steps = batch.select(keys.ROBOT_STATE, keys.AGENTS, keys.AGENT_MASK, keys.AGENT_IS_STATIC, keys.PREFERENCE)
+        steps.set(keys.ACTION, nxt[keys.ROBOT_STATE][..., 2:4])
+        steps.set(keys.REWARD, nxt[keys.ENV_REWARD].reshape(batch.batch_size))
+        want = social_reward(steps, social)
+        torch.testing.assert_close(nxt[keys.REWARD].reshape(batch.batch_size), want)
+        gap = nxt[keys.ENV_REWARD].reshape(batch.batch_size) - want  # what the preference terms cost
+        assert (gap >= -1e-6).all() and (gap > 1e-3).any()  # 0.5-1.5 m asked of a tiny room: often short
+
+
+def test_the_env_reward_stays_the_default(tmp_path, monkeypatch) -> None:
+    for batch in _batches(tmp_path, monkeypatch):
+        assert keys.ENV_REWARD not in batch["next"].keys()  # nothing relabelled, nothing copied
+
+
+def test_true_return_weights_each_validation_term() -> None:
+    social = social_config(_cfg())
+    terms = {"env": 5.0, "dist": 0.4, "speed": 2.0, "speed_rel": 1.0, "side": 3.0}
+    assert true_return(terms, social) == pytest.approx(5.0 - 0.25 * (10.0 * 0.4 + 1.0 * 2.0 + 1.0 * 3.0))
+
+
+@pytest.mark.parametrize("extra, message", [(["algo.train_reward=oracle"], "algo.train_reward='oracle'"),
+                                            (["algo=rlhf_ppo", "algo.train_reward=preference"], "must be env")])
+def test_a_bad_train_reward_is_refused_at_start_up(tmp_path, extra, message) -> None:
+    from navidiff.objectives.ppo import check_algo
+
+    cfg = _cfg(*extra)
+    with pytest.raises(ValueError, match=message.replace("'", ".")):
+        check_algo(cfg.algo)
