@@ -14,6 +14,7 @@ for job in $JOBS; do
   IFS=: read -r name seed over <<< "$job"
   run=outputs/issue14/$name/seed$seed
   [ -f $run/policy.pt ] || ${PY:-.venv/bin/python} $T seed=$seed experiment_name=$name ${over//,/ }
+  [ -f $run/policy.pt ] || continue  # stopped before the end: the same command resumes it
   [ -f outputs/issue14/table_p_scenes/$name/seed$seed/preferences.json ] && continue
   WANDB_MODE=disabled ${PY:-.venv/bin/python} $P checkpoint=$run/policy.pt seed=$seed \
     hydra.run.dir=outputs/issue14/table_p_scenes/$name/seed$seed
