@@ -30,10 +30,11 @@ from torchrl.objectives.value import GAE
 from navidiff import keys
 from navidiff.models.factory import value_head
 
-__all__ = ["ADV_EPS", "CRITIC_LOSS_TYPES", "VALUE_PASSES", "OnePassGAE", "SharedEncoderPPOLoss", "check_algo", "frames_per_batch",
-           "make_ppo_loss", "normalize_advantage", "write_values"]
+__all__ = ["ADV_EPS", "CRITIC_LOSS_TYPES", "TRAIN_REWARDS", "VALUE_PASSES", "OnePassGAE", "SharedEncoderPPOLoss",
+           "check_algo", "frames_per_batch", "make_ppo_loss", "normalize_advantage", "write_values"]
 
 CRITIC_LOSS_TYPES = ("l2", "l1", "smooth_l1")
+TRAIN_REWARDS = ("env", "preference")  # algo.train_reward: env reward, or teachers' true reward (train.true_reward)
 VALUE_PASSES = ("one", "two")  # algo.value_pass: V(s') from the next step's V(s) (one critic pass), or torchrl's two
 ADV_EPS = 1e-5  # NaviSTAR's epsilon of the advantage normalisation
 
@@ -74,8 +75,6 @@ def check_algo(algo_cfg: DictConfig | Mapping[str, Any]) -> None:
     for field in ("lr", "adam_eps", "max_grad_norm"):
         if not float(a[field]) > 0.0:
             _fail(field, a[field], "must be > 0")
-    from navidiff.train.true_reward import TRAIN_REWARDS
-
     train_reward = a.get("train_reward", "env")
     if train_reward not in TRAIN_REWARDS:
         _fail("train_reward", train_reward, f"allowed: {', '.join(TRAIN_REWARDS)} (the env reward, or the teachers' "

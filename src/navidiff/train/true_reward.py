@@ -19,9 +19,7 @@ from navidiff import keys
 from navidiff.rlhf.segments import STATE_KEYS
 from navidiff.rlhf.teachers import SocialRewardConfig, social_reward
 
-__all__ = ["TRAIN_REWARDS", "TrueReward", "relabel_true", "social_config", "true_return"]
-
-TRAIN_REWARDS = ("env", "preference")  # algo.train_reward of a PPO stage
+__all__ = ["TrueReward", "keep_env_reward", "relabel_true", "social_config", "true_return"]
 
 
 def social_config(cfg: DictConfig) -> SocialRewardConfig:
