@@ -46,7 +46,7 @@ def machine() -> dict:
 
 
 def make_planner(args: argparse.Namespace):
-    from navidiff.deploy import make_deploy_policy
+    from navidiff.deploy import deploy_policy_of
     from navidiff.deploy.planner import Planner
 
     if args.checkpoint:
@@ -59,7 +59,7 @@ def make_planner(args: argparse.Namespace):
     cfg = make_env_config(["experiment=navistar", *args.override, "algo.num_envs=1"])
     torch.manual_seed(args.seed)
     actor, _ = make_models(cfg, make_train_env(cfg))
-    policy = make_deploy_policy(actor, int(cfg.history), str(cfg.env.robot.kinematics), str(cfg.action_frame))
+    policy = deploy_policy_of(actor, cfg)
     return Planner(policy, OmegaConf.to_container(cfg, resolve=True)), str(cfg.experiment_name)
 
 

@@ -9,7 +9,7 @@ import torch
 from omegaconf import OmegaConf
 
 from conftest import REPO_ROOT
-from navidiff.deploy.policy import make_deploy_policy
+from navidiff.deploy.policy import deploy_policy_of
 from navidiff.envs import make_env_config
 from navidiff.train.loop import make_models, make_train_env
 
@@ -46,7 +46,7 @@ def test_checkpoint_reading_the_preference_and_the_trained_range(tmp_path) -> No
     cfg = make_env_config(["env=tiny", "env.num_humans=2", *TRAINED, "model/ph=port_hamiltonian"])
     torch.manual_seed(0)
     actor, _ = make_models(cfg, make_train_env(cfg))
-    policy = make_deploy_policy(actor, int(cfg.history), str(cfg.env.robot.kinematics), str(cfg.action_frame))
+    policy = deploy_policy_of(actor, cfg)
     torch.save({"policy": policy, "config": OmegaConf.to_container(cfg, resolve=True)}, tmp_path / "policy.pt")
     common = [f"checkpoint={tmp_path / 'policy.pt'}", *TRAINED]
     ok = _navigate(tmp_path, "inside", *common, "command='go to the door, keep 40 cm from people, pass on the left'")

@@ -11,7 +11,7 @@ import torch
 from omegaconf import OmegaConf
 
 from navidiff import keys
-from navidiff.deploy import make_deploy_policy
+from navidiff.deploy import deploy_policy_of
 from navidiff.deploy.export import ExportError, PolicyCore, export_policy, load_exported, make_example_inputs
 from navidiff.deploy.planner import NearestNeighbourTracker, Planner, SlotAssigner
 from navidiff.deploy.policy import ObservationHistory
@@ -37,7 +37,7 @@ def _build(extra: list[str] = ()) -> tuple:
     with torch.no_grad():
         for p in actor.parameters():
             p.add_(0.3 * torch.randn_like(p))
-    policy = make_deploy_policy(actor, int(cfg.history), str(cfg.env.robot.kinematics), str(cfg.action_frame))
+    policy = deploy_policy_of(actor, cfg)
     return policy, OmegaConf.to_container(cfg, resolve=True)
 
 
@@ -174,6 +174,22 @@ def test_exported_policy_gives_the_eager_actions(gaussian, record, exported, tmp
     torch.testing.assert_close(_replay(exported, record), _replay(eager, record), atol=1e-5, rtol=0)
     torch.testing.assert_close(_replay(Planner.from_exported(path, config, clip=False), record, velocities=False),
                                _replay(eager, record, velocities=False), atol=1e-5, rtol=0)
+
+
+def test_speed_cap_reaches_the_planner_eager_and_exported(gaussian, record, tmp_path) -> None:
+    """``speed_cap=true`` (same weights): every step's action is the uncapped policy's, capped at the step's
+    speed_fraction * v_pref, in the Planner on the DeployPolicy and on its export."""
+    from navidiff.envs.speed_cap import cap_speed
+
+    capped, config = _build(["speed_cap=true"])
+    plain = _replay(Planner(gaussian[0], gaussian[1], clip=False), record)
+    robot, pref = (torch.stack([s[k] for s in record]) for k in (keys.ROBOT_STATE, keys.PREFERENCE))
+    want = cap_speed(plain, robot, pref)
+    assert (want.norm(dim=-1) < plain.norm(dim=-1) - 0.05).sum() >= 3  # the cap binds on several steps
+    eager = Planner(capped, config, clip=False)
+    torch.testing.assert_close(_replay(eager, record), want, atol=1e-5, rtol=0)
+    exported = Planner.from_exported(eager.export(tmp_path / "capped.pt2"), clip=False)
+    torch.testing.assert_close(_replay(exported, record), want, atol=1e-5, rtol=0)
 
 
 def test_export_loads_with_torch_alone(gaussian, record, exported, tmp_path) -> None:

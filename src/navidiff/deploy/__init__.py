@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from navidiff.deploy.export import ExportedPolicy, ExportError, PolicyCore, export_policy, load_exported
 from navidiff.deploy.planner import NearestNeighbourTracker, Planner, PlannerSettings, SlotAssigner, reads_preference
-from navidiff.deploy.policy import DeployPolicy, ObservationHistory, make_deploy_policy
+from navidiff.deploy.policy import DeployPolicy, ObservationHistory, deploy_policy_of, make_deploy_policy
 
 __all__ = [
     "DeployPolicy", "ExportError", "ExportedPolicy", "NearestNeighbourTracker", "ObservationHistory", "Planner",
-    "PlannerSettings", "PolicyCore", "SlotAssigner", "export_policy", "load_exported", "make_deploy_policy",
-    "reads_preference",
+    "PlannerSettings", "PolicyCore", "SlotAssigner", "deploy_policy_of", "export_policy", "load_exported",
+    "make_deploy_policy", "reads_preference",
 ]

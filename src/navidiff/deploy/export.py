@@ -128,16 +128,17 @@ def make_example_inputs(history: int, n_agents: int, dtype: torch.dtype = torch.
     return robot, agents, mask, torch.zeros_like(mask), preference
 
 
-def _parts(policy: TensorDictModule, history: int | None) -> tuple[TensorDictModule, int, bool, str]:
-    """(actor, history, use_heading, action frame) of a DeployPolicy, or of a bare actor (``history`` needed)."""
+def _parts(policy: TensorDictModule, history: int | None) -> tuple[TensorDictModule, int, bool, str, bool]:
+    """(actor, history, use_heading, action frame, speed cap) of a DeployPolicy, or of a bare actor (``history``
+    needed; no cap)."""
     from navidiff.deploy.policy import DeployPolicy, ObservationHistory
 
     if isinstance(policy, DeployPolicy):
         obs: ObservationHistory = policy.module[0].module
-        return policy.module[1], obs.history, obs.use_heading, "robot" if len(policy.module) == 3 else "world"
+        return policy.module[1], obs.history, obs.use_heading, policy.action_frame, policy.speed_cap
     if history is None:
         raise ValueError("export_policy: pass history=T with a bare actor (a DeployPolicy carries it)")
-    return policy, int(history), False, "robot"
+    return policy, int(history), False, "robot", False
 
 
 def export_policy(policy: TensorDictModule, example_inputs: Sequence[Tensor] | None, path: str | Path, *,
@@ -157,7 +158,7 @@ def export_policy(policy: TensorDictModule, example_inputs: Sequence[Tensor] | N
         ExportError: the policy has a port-Hamiltonian stage, or an action distribution without a known
             deterministic action.
     """
-    actor, t, use_heading, frame = _parts(policy, history)
+    actor, t, use_heading, frame, speed_cap = _parts(policy, history)
     core = PolicyCore(actor, t).eval()
     meta = dict(metadata or {})
     if example_inputs is None:
@@ -166,7 +167,7 @@ def export_policy(policy: TensorDictModule, example_inputs: Sequence[Tensor] | N
         example_inputs = make_example_inputs(t, int(meta["n_agents"]))
     example_inputs = tuple(example_inputs)
     meta.update(history=t, n_agents=int(example_inputs[1].shape[-2]), use_heading=use_heading, action_frame=frame,
-                mixture=core.mixture, format="navidiff.deploy.export/1")
+                speed_cap=speed_cap, mixture=core.mixture, format="navidiff.deploy.export/1")
     with torch.no_grad():
         program = torch.export.export(core, example_inputs)
     path = Path(path)

@@ -35,8 +35,9 @@ from torch import Tensor
 from navidiff import keys
 from navidiff.files import read_file
 from navidiff.deploy.export import ExportedPolicy, export_policy, load_exported, make_example_inputs
-from navidiff.deploy.policy import DeployPolicy, ObservationHistory, make_deploy_policy
+from navidiff.deploy.policy import DeployPolicy, ObservationHistory, deploy_policy_of
 from navidiff.envs.action_frame import robot_to_world
+from navidiff.envs.speed_cap import SpeedCap
 from navidiff.sim.config import EnvConfig
 from navidiff.sim.validate import check_preference
 from navidiff.sim.kinematics import holonomic
@@ -254,13 +255,14 @@ class Planner:
         self.policy, self.clip = policy, bool(clip)
         if isinstance(policy, DeployPolicy):
             self.history, self.slots = policy.module[0].module.history, int(slots or self.settings.n_agents)
-            self._obs, self._rotate = None, False
+            self._obs, self._rotate, self._cap = None, False, None
         elif isinstance(policy, ExportedPolicy):
             if slots is not None and int(slots) != policy.n_agents:
                 raise ValueError(f"slots={slots}: this export has {policy.n_agents} slots (export again to change)")
             self.history, self.slots = policy.history, policy.n_agents
             self._obs = ObservationHistory(policy.history, bool(policy.meta["use_heading"]))
             self._rotate = policy.meta["action_frame"] == "robot"
+            self._cap = SpeedCap(bool(policy.meta["use_heading"])) if policy.meta.get("speed_cap") else None
         else:
             raise TypeError(f"Planner: policy must be a DeployPolicy or an ExportedPolicy, got {type(policy).__name__}")
         self.tracker, self.assigner = NearestNeighbourTracker(gate), SlotAssigner(self.slots)
@@ -422,6 +424,7 @@ class Planner:
             window = out[2:] if self.history > 0 else tuple(x.unsqueeze(1) for x in (
                 *out, obs[keys.AGENT_MASK], obs[keys.AGENT_IS_STATIC]))
             action = self.policy(*window, obs[keys.PREFERENCE])
+            action = action if self._cap is None else self._cap(action, robot, obs[keys.PREFERENCE])
             action = robot_to_world(action, robot) if self._rotate else action
         return self._clip(action, obs[keys.ROBOT_STATE][:, 7]) if self.clip else action
 
@@ -441,4 +444,4 @@ def _rebuild(actor_state: Mapping[str, Tensor], config: Any) -> DeployPolicy:
     with torch.random.fork_rng():  # building draws initial weights: keep the caller's RNG untouched
         actor, _ = make_models(cfg, make_train_env(cfg))
     actor.load_state_dict(actor_state)
-    return make_deploy_policy(actor, int(cfg.history), str(cfg.env.robot.kinematics), str(cfg.action_frame))
+    return deploy_policy_of(actor, cfg)

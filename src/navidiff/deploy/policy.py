@@ -18,10 +18,12 @@ from torch import Tensor, nn
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from navidiff.envs.action_frame import ACTION_FRAMES, ActionToWorld, action_frame_of
+from navidiff.envs.speed_cap import SpeedCap, check_speed_cap
 from navidiff.envs.transforms import hist_key, robot_centric
-from navidiff.keys import ACTION, AGENT_IS_STATIC, AGENT_MASK, AGENTS, AGENTS_RC, ROBOT_RC, ROBOT_STATE, STEP_COUNT
+from navidiff.keys import (ACTION, AGENT_IS_STATIC, AGENT_MASK, AGENTS, AGENTS_RC, PREFERENCE, ROBOT_RC, ROBOT_STATE,
+                           STEP_COUNT)
 
-__all__ = ["DeployPolicy", "ObservationHistory", "make_deploy_policy"]
+__all__ = ["DeployPolicy", "ObservationHistory", "deploy_policy_of", "make_deploy_policy"]
 
 _FRAME_KEYS = (ROBOT_RC, AGENTS_RC, AGENT_MASK, AGENT_IS_STATIC)  # = envs.factory.HISTORY_KEYS
 
@@ -85,7 +87,7 @@ class ObservationHistory(nn.Module):
 
 
 class DeployPolicy(TensorDictSequential):
-    """``ObservationHistory``, the actor, then (robot-frame actions) ``ActionToWorld``; deterministic.
+    """``ObservationHistory``, the actor, [`SpeedCap`,] then (robot-frame actions) ``ActionToWorld``; deterministic.
 
     Reads the bare env's world-frame observation and writes a world-frame ``keys.ACTION`` (and
     whatever the actor writes), so it runs in ``navidiff.eval.evaluate`` like any non-learned
@@ -98,11 +100,13 @@ class DeployPolicy(TensorDictSequential):
         action_frame: ``robot`` (the actor commands robot-centric velocities) or ``world``.
         exploration: the actor's exploration type (deterministic: the Gaussian actor's squashed median,
             the diffusion actor's medoid candidate).
+        speed_cap: cap the command at the preference's ``speed_fraction * v_pref`` (``navidiff.envs.speed_cap``;
+            the run's ``speed_cap``, which its training env applied too).
     """
 
     def __init__(self, actor: TensorDictModule, history: int, use_heading: bool = False,
                  action_frame: str = "robot",
-                 exploration: ExplorationType = ExplorationType.DETERMINISTIC) -> None:
+                 exploration: ExplorationType = ExplorationType.DETERMINISTIC, speed_cap: bool = False) -> None:
         if action_frame not in ACTION_FRAMES:
             raise ValueError(f"action_frame={action_frame!r}: allowed: {', '.join(ACTION_FRAMES)}")
         obs = ObservationHistory(history, use_heading)
@@ -110,10 +114,23 @@ class DeployPolicy(TensorDictSequential):
         frames = TensorDictModule(obs, in_keys=[ROBOT_STATE, AGENTS, AGENT_MASK, AGENT_IS_STATIC, STEP_COUNT],
                                   out_keys=out_keys)
         modules = [frames, actor]
+        if speed_cap:
+            modules.append(TensorDictModule(SpeedCap(use_heading), in_keys=[ACTION, ROBOT_STATE, PREFERENCE],
+                                            out_keys=[ACTION]))
         if action_frame == "robot":
             modules.append(TensorDictModule(ActionToWorld(), in_keys=[ACTION, ROBOT_STATE], out_keys=[ACTION]))
         super().__init__(*modules)
         self.exploration = exploration
+
+    @property
+    def action_frame(self) -> str:
+        """``robot`` when the last module rotates the command to the world frame, else ``world``."""
+        return "robot" if isinstance(self.module[-1].module, ActionToWorld) else "world"
+
+    @property
+    def speed_cap(self) -> bool:
+        """Whether the command is capped at the preference's speed (`SpeedCap`)."""
+        return any(isinstance(m.module, SpeedCap) for m in self.module[2:])
 
     def forward(self, tensordict: TensorDictBase, *args: Any, **kwargs: Any) -> TensorDictBase:
         with set_exploration_type(self.exploration), torch.no_grad():
@@ -125,7 +142,14 @@ class DeployPolicy(TensorDictSequential):
 
 
 def make_deploy_policy(actor: TensorDictModule, history: int, kinematics: str = "holonomic",
-                       action_frame: str = "robot") -> DeployPolicy:
+                       action_frame: str = "robot", speed_cap: bool = False) -> DeployPolicy:
     """The actor wrapped for bare-env evaluation; ``kinematics`` as ``env.robot.kinematics``."""
     return DeployPolicy(actor, history, use_heading=kinematics == "unicycle",
-                        action_frame=action_frame_of(action_frame, kinematics))
+                        action_frame=action_frame_of(action_frame, kinematics), speed_cap=speed_cap)
+
+
+def deploy_policy_of(actor: TensorDictModule, cfg: Any) -> DeployPolicy:
+    """`make_deploy_policy` with a run config's ``history``, ``env.robot.kinematics``, ``action_frame`` and
+    ``speed_cap`` (absent in configs before it: off)."""
+    return make_deploy_policy(actor, int(cfg.history), str(cfg.env.robot.kinematics), str(cfg.action_frame),
+                              check_speed_cap(cfg.get("speed_cap")))

@@ -24,6 +24,7 @@ from torchrl.envs import EnvBase, RewardSum
 
 from navidiff import keys
 from navidiff.envs.action_frame import RobotCentricAction, action_frame_of
+from navidiff.envs.speed_cap import SpeedCapAction, check_speed_cap
 from navidiff.envs.factory import make_env
 from navidiff.eval.compliance import record_preference_terms
 from navidiff.eval.evaluate import TEST_SEED_BASE, evaluate, evaluate_setting, load_policy
@@ -39,7 +40,7 @@ __all__ = [
 
 VALIDATION_SEED_BASE = 1_000_000_000  # validation stream; training seeds stay below, tests above (TEST_SEED_BASE)
 EPISODE_RETURN = "episode_return"  # undiscounted return so far, written by RewardSum (training statistics only)
-RESUME_KEYS = ("env", "model", "algo", "seed", "history", "dtype", "action_frame")  # must match to resume a run
+RESUME_KEYS = ("env", "model", "algo", "seed", "history", "dtype", "action_frame", "speed_cap")  # must match to resume a run
 
 
 def validation_seed(humans: int) -> int:
@@ -50,8 +51,10 @@ def validation_seed(humans: int) -> int:
 def make_train_env(cfg: DictConfig) -> EnvBase:
     """``make_env(cfg)`` with ``algo.num_envs`` envs seeded with ``cfg.seed``, `RewardSum` and, when
     the actor commands in the robot-centric frame (``action_frame: robot``, holonomic robot),
-    `RobotCentricAction`."""
+    `RobotCentricAction` (and before it, with ``speed_cap: true``, `SpeedCapAction`)."""
     env = make_env(cfg, batch_size=int(cfg.algo.num_envs), seed=int(cfg.seed))
+    if check_speed_cap(cfg.get("speed_cap")):
+        env.append_transform(SpeedCapAction(str(cfg.env.robot.kinematics) == "unicycle"))
     if action_frame_of(str(cfg.action_frame), str(cfg.env.robot.kinematics)) == "robot":
         env.append_transform(RobotCentricAction())
     env.append_transform(RewardSum(in_keys=[keys.REWARD], out_keys=[EPISODE_RETURN]))
@@ -141,7 +144,8 @@ def load_resumable(ckpt_path: Path, config: dict[str, Any]) -> dict[str, Any]:
     """
     ckpt = load_checkpoint(ckpt_path)
     added: list[str] = []
-    diff = [d for k in RESUME_KEYS for d in _mismatch({k: ckpt["config"].get(k)}, {k: config.get(k)}, added=added)]
+    stored = {k: ckpt["config"][k] for k in RESUME_KEYS if k in ckpt["config"]}
+    diff = _mismatch(stored, {k: config[k] for k in RESUME_KEYS if k in config}, added=added)
     if added:
         warnings.warn(f"{ckpt_path}: config fields added since this checkpoint was written resume at their "
                       f"current values: {', '.join(added)}", stacklevel=2)

@@ -36,7 +36,7 @@ from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 from tqdm import tqdm
 
 from navidiff import keys
-from navidiff.deploy.policy import make_deploy_policy
+from navidiff.deploy.policy import deploy_policy_of
 from navidiff.envs.factory import apply_threads
 from navidiff.models.factory import encoder_in_keys, make_encoder, observation_sizes
 from navidiff.models.condition import PREFERENCE_DIM
@@ -266,7 +266,7 @@ def run_sac(cfg: DictConfig, feedback: Feedback | None = None) -> dict[str, Any]
     OmegaConf.save(cfg, run_dir / "config.yaml")
     logger = make_logger(cfg.logger, run_dir, cfg, state=state["logger"])
     logger.truncate(state["iteration"])
-    deploy = make_deploy_policy(actor, int(cfg.history), str(cfg.env.robot.kinematics), str(cfg.action_frame))
+    deploy = deploy_policy_of(actor, cfg)
 
     def save_checkpoint() -> None:
         state["logger"] = logger.state()

@@ -31,7 +31,7 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType
 from tqdm import tqdm
 
-from navidiff.deploy.policy import make_deploy_policy
+from navidiff.deploy.policy import deploy_policy_of
 from navidiff.envs.factory import apply_threads
 from navidiff.objectives.ppo import check_algo, frames_per_batch, normalize_advantage
 from navidiff.models.factory import make_eps_aux_loss
@@ -183,7 +183,7 @@ def run_ppo(cfg: DictConfig, feedback: Any = None) -> dict[str, Any]:
     OmegaConf.save(cfg, run_dir / "config.yaml")
     logger = make_logger(cfg.logger, run_dir, cfg, state=state["logger"])
     logger.truncate(state["iteration"])  # drop rows after the checkpoint (all of them when starting over)
-    deploy = make_deploy_policy(actor, int(cfg.history), str(cfg.env.robot.kinematics), str(cfg.action_frame))
+    deploy = deploy_policy_of(actor, cfg)
 
     def save_checkpoint() -> None:
         state["logger"] = logger.state()

@@ -1,0 +1,76 @@
+"""The preference's speed as a cap on a learned robot's command (``speed_cap: true``, conf/config.yaml).
+
+A person who asks for "slowly" (``speed_fraction`` f < 1 of the episode's ``preference``) gets a robot
+whose command never exceeds ``f * v_pref``: `cap_speed` shrinks a holonomic (vx, vy) radially onto the
+``f * v_pref`` disc (a unicycle's v to at most ``f * v_pref``, omega untouched). At f = 1 it is the
+simulator's own ``v_pref`` clip, so the default preference (Table I) runs exactly as without it.
+
+It belongs to the policy, not to the env: `SpeedCapAction` is the training-env transform (inverse-only,
+like `RobotCentricAction`: the collected ``ACTION`` stays the policy's own sample, whose log-prob the
+PPO ratio needs, as with the simulator's ``v_pref`` clip), `SpeedCap` the same cap as a policy module
+(`navidiff.deploy.DeployPolicy`, hence evaluation, ``recipes/navigate.py`` and the Planner). A policy
+trained without it (NaviSTAR, every checkpoint before 2026-12-21) never has it, whatever the config of
+the evaluation.
+"""
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torch import Tensor, nn
+from torchrl.envs.transforms import Transform
+
+from navidiff.keys import ACTION, PREFERENCE, ROBOT_STATE
+
+__all__ = ["SpeedCap", "SpeedCapAction", "cap_speed", "check_speed_cap"]
+
+V_PREF_COLUMN = 7  # ROBOT_STATE (B, 9) = [px, py, vx, vy, radius, gx, gy, v_pref, theta]
+SPEED_COLUMN = 2  # PREFERENCE (B, 3) = [social_distance, passing_side, speed_fraction]
+
+
+def check_speed_cap(value: object) -> bool:
+    """The run config's ``speed_cap`` (None, from configs before it: off); anything but true / false raises."""
+    if value is None:
+        return False
+    if not isinstance(value, bool):
+        raise ValueError(f"speed_cap={value!r}: must be true (cap the command at speed_fraction * v_pref) or false")
+    return value
+
+
+def cap_speed(action: Tensor, robot: Tensor, preference: Tensor, unicycle: bool = False) -> Tensor:
+    """``action`` (..., 2) capped at ``preference[..., 2] * robot[..., 7]`` (radially; unicycle: v only)."""
+    limit = (preference[..., SPEED_COLUMN] * robot[..., V_PREF_COLUMN]).to(action.dtype)
+    if unicycle:
+        return torch.stack((torch.minimum(action[..., 0], limit), action[..., 1]), dim=-1)
+    norm = action.norm(dim=-1)
+    scale = torch.where(norm > limit, limit / norm.clamp_min(torch.finfo(action.dtype).tiny), torch.ones_like(norm))
+    return action * scale.unsqueeze(-1)
+
+
+class SpeedCapAction(Transform):
+    """Env transform: the policy's ``ACTION`` -> `cap_speed` of it for the simulator (inverse-only).
+
+    Reads the step input's ``ROBOT_STATE`` and ``PREFERENCE`` (the current observation); the frame of
+    ``ACTION`` does not matter (the cap is radial), so it may sit before or after `RobotCentricAction`.
+    """
+
+    def __init__(self, unicycle: bool = False) -> None:
+        super().__init__(in_keys=[], out_keys=[], in_keys_inv=[ACTION], out_keys_inv=[ACTION])
+        self.unicycle = bool(unicycle)
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = cap_speed(tensordict.get(ACTION), tensordict.get(ROBOT_STATE), tensordict.get(PREFERENCE),
+                           self.unicycle)
+        tensordict.set(ACTION, action)
+        return tensordict
+
+
+class SpeedCap(nn.Module):
+    """``(action (B, 2), robot_state (B, 9), preference (B, 3))`` -> the capped action: `SpeedCapAction` as a
+    policy module."""
+
+    def __init__(self, unicycle: bool = False) -> None:
+        super().__init__()
+        self.unicycle = bool(unicycle)
+
+    def forward(self, action: Tensor, robot: Tensor, preference: Tensor) -> Tensor:
+        return cap_speed(action, robot, preference, self.unicycle)
