@@ -19,3 +19,4 @@ max_scale: null  # ceiling of the pre-tanh std (ScaleMap, as the gaussian actor)
 eps_loss_coeff: 1.0  # weight of the auxiliary epsilon-MSE loss on the collected policy actions (the box sample the env received; Diffusion-QL / DIPO style); 0 = off
 default_interaction_type: deterministic  # outside set_exploration_type: deterministic (medoid) or random
 init_reads_cond: false  # true: the LED initializer (mu, log-variance, C) reads I_C as well as robot_feat (the denoiser always does); true in experiment=navidiff (measured on Table P: docs/models.md)
+side_mirror: false  # true: side -1 requests are run in the reflected frame (y -> -y) where they read as +1, and the action reflected back, so that one passing habit serves both sides (navidiff.models.mirror; docs/models.md § Side mirror)

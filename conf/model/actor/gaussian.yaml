@@ -9,3 +9,4 @@ min_scale: 0.01  # floor of the pre-tanh std
 max_scale: null  # ceiling of the pre-tanh std, scale = min + (max - min) sigmoid(raw + bias); null: min + softplus(raw + bias), unbounded (a ceiling of 1.5 was tried, docs/training.md § Learning curves)
 loc_bound: 3.0  # |pre-tanh loc| <= loc_bound (tanh(3) = 0.995): keeps draws away from tanh saturation
 default_interaction_type: deterministic  # outside set_exploration_type: deterministic (= mode, squashed median) or random
+side_mirror: false  # true: side -1 requests are run in the reflected frame (y -> -y) where they read as +1, and the action reflected back, so that one passing habit serves both sides (navidiff.models.mirror; docs/models.md § Side mirror)

@@ -38,6 +38,7 @@ from navidiff import keys
 from navidiff.files import read_file
 from navidiff.envs.transforms import AGENT_RC_DIM, ROBOT_RC_DIM, hist_key
 from navidiff.models.heads import BoxTanhNormal
+from navidiff.models.mirror import SideMirror
 from navidiff.models.mixture import UniformTanhMixture
 from navidiff.models.stages import PortHamiltonianStage
 
@@ -76,6 +77,9 @@ class PolicyCore(nn.Module):
     def __init__(self, actor: TensorDictModule, history: int) -> None:
         super().__init__()
         seq, dist = actor.module[0], actor.module[-1]
+        if isinstance(seq, SideMirror):
+            raise ExportError("export: this actor reflects side -1 requests (model.actor.side_mirror=true), which "
+                              "PolicyCore does not capture; deploy it eagerly: Planner.from_checkpoint(policy.pt)")
         self.stages = nn.ModuleList(m.module for m in _leaves(seq))
         self._keys = [(list(m.in_keys), list(m.out_keys)) for m in _leaves(seq)]
         if any(isinstance(m, PortHamiltonianStage) and not (m.layer.fast and not m.layer.debug) for m in self.stages):

@@ -18,7 +18,7 @@ from typing import Any, Mapping, Sequence
 import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
-from tensordict.nn import InteractionType, TensorDictModule, TensorDictSequential
+from tensordict.nn import InteractionType, TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.data import Bounded, Composite, TensorSpec
@@ -30,6 +30,7 @@ from navidiff.models.heads import ACTIVATIONS, BoxTanhNormal, ConcatMLP, Gaussia
 from navidiff.models.port_hamiltonian import PortHamiltonianLayer
 from navidiff.models.condition import PREFERENCE_DIM, ConditionEncoder
 from navidiff.models.diffusion import LeapfrogHead
+from navidiff.models.mirror import SideMirror, reflect
 from navidiff.models.mixture import UniformTanhMixture
 from navidiff.models.stages import AnchoredGaussianHead, LeapfrogStage, PortHamiltonianStage, ScaleHead
 
@@ -162,6 +163,7 @@ def make_gaussian_actor(
     max_scale: float | None = None,
     default_interaction_type: str = "deterministic",
     ph: TensorDictModule | None = None,
+    side_mirror: bool = False,
 ) -> ProbabilisticActor:
     """TanhNormal policy in the action box (``model/actor=gaussian``).
 
@@ -179,6 +181,7 @@ def make_gaussian_actor(
             collectors set ``random``).
         ph: the port-Hamiltonian stage (`make_port_hamiltonian`) or None; with it the chain is
             encoder -> PH -> `AnchoredGaussianHead` (``robot_feat``, ``ph_action`` -> ``loc``, ``scale``).
+        side_mirror: the stages run in the frame where a side -1 request reads as +1 (`SideMirror`).
     """
     interaction = _interaction(default_interaction_type)
     if activation not in ACTIVATIONS:
@@ -193,7 +196,7 @@ def make_gaussian_actor(
         head = AnchoredGaussianHead(low, high, *head_args)
         stages = [enc, ph, TensorDictModule(head, in_keys=[keys.ROBOT_FEAT, keys.PH_ACTION], out_keys=[keys.LOC, keys.SCALE])]
     return ProbabilisticActor(
-        TensorDictSequential(*stages),
+        _side_frame(TensorDictSequential(*stages), side_mirror),
         in_keys=[keys.LOC, keys.SCALE],
         out_keys=[keys.ACTION],
         spec=Bounded(low=low, high=high, shape=low.shape, dtype=low.dtype, device=low.device),
@@ -211,6 +214,13 @@ def _encoder_stage(encoder: nn.Module, obs: list[NestedKey], agents: bool) -> Te
     if agents:
         return TensorDictModule(encoder, in_keys=obs, out_keys=[keys.AGENT_FEAT, keys.ROBOT_FEAT])
     return TensorDictModule(RobotFeatures(encoder), in_keys=obs, out_keys=[keys.ROBOT_FEAT])
+
+
+def _side_frame(stages: TensorDictSequential, side_mirror: bool) -> TensorDictModuleBase:
+    """``stages``, wrapped in `SideMirror` when ``side_mirror`` (checked: true or false)."""
+    if not isinstance(side_mirror, bool):
+        raise ValueError(f"actor.side_mirror={side_mirror!r}: must be true or false")
+    return SideMirror(stages) if side_mirror else stages
 
 
 def _interaction(value: str) -> InteractionType:
@@ -243,6 +253,7 @@ def make_diffusion_actor(
     eps_loss_coeff: float = 1.0,
     default_interaction_type: str = "deterministic",
     init_reads_cond: bool = False,
+    side_mirror: bool = False,
 ) -> ProbabilisticActor:
     """Leapfrog diffusion actor (``model/actor=diffusion``; NaviSTAR+Diff, and NaviDIFF with ``ph``).
 
@@ -251,7 +262,8 @@ def make_diffusion_actor(
     ``cand_actions`` (*b, K, 2), ``led_mu``, ``led_logvar``; `ScaleHead` -> ``scale`` (*b, 2);
     `UniformTanhMixture` over the K candidates in the action box -> ``action``, ``action_log_prob``.
     The deterministic action is the medoid candidate. ``init_reads_cond``: the LED initializer
-    (mu, log-variance, C) reads I_C as well as ``robot_feat`` (the denoiser always does).
+    (mu, log-variance, C) reads I_C as well as ``robot_feat`` (the denoiser always does). ``side_mirror``: the
+    stages run in the frame where a side -1 request reads as +1 (`SideMirror`).
     """
     interaction = _interaction(default_interaction_type)
     if not isinstance(init_reads_cond, bool):
@@ -270,7 +282,7 @@ def make_diffusion_actor(
                              in_keys=[keys.ROBOT_FEAT], out_keys=[keys.SCALE])
     stages = [enc, cond] + ([ph] if ph is not None else []) + [led, scale]
     return ProbabilisticActor(
-        TensorDictSequential(*stages),
+        _side_frame(TensorDictSequential(*stages), side_mirror),
         in_keys={"loc": keys.CAND_ACTIONS, "scale": keys.SCALE},
         out_keys=[keys.ACTION],
         spec=Bounded(low=low, high=high, shape=low.shape, dtype=low.dtype, device=low.device),
@@ -296,11 +308,18 @@ def make_eps_aux_loss(actor: nn.Module) -> Any:
     feats = [m for m in actor.modules() if isinstance(m, TensorDictModule) and not isinstance(m, TensorDictSequential)
              and wanted & set(m.out_keys)]
     features = TensorDictSequential(*feats)
+    mirror = next((m for m in actor.modules() if isinstance(m, SideMirror)), None)
 
     def aux(td: Any) -> torch.Tensor:
+        action = td.get(keys.ACTION)
         with torch.no_grad():
-            out = features(td.select(*features.in_keys, strict=False).clone(False))
-        return stage.aux_loss(td.get(keys.ACTION), out.get(keys.ROBOT_FEAT), out.get(keys.COND))
+            if mirror is None:
+                out = features(td.select(*features.in_keys, strict=False).clone(False))
+            else:  # the denoiser works in the canonical frame: reflected inputs and action
+                out, sign = mirror.canonical(td)
+                out = features(out)
+                action = reflect(action, sign, (action.shape[-1] - 1,))
+        return stage.aux_loss(action, out.get(keys.ROBOT_FEAT), out.get(keys.COND))
 
     return aux
 

@@ -43,6 +43,7 @@ from navidiff.rlhf.reward_model import (
 )
 from navidiff.rlhf.segments import ABSORBING, STATE_KEYS, episodes_from_rollout, sample_segments
 from navidiff.rlhf.teachers import make_teacher, social_reward
+from navidiff.train.loop import env_return
 from navidiff.train.true_reward import keep_env_reward, relabel_true, social_config, true_return
 
 __all__ = ["PreferenceFeedback", "check_rlhf", "run_rlhf", "window_keys"]
@@ -248,7 +249,7 @@ class PreferenceFeedback:
         (``oracle``), plus the linear residual model's current weights on them (``residual``, 0 before a fit).
         Raises for a reward that is not linear in those terms (`check_rlhf` refuses it at start-up)."""
         if self.baseline == "env":
-            return float(terms["env"])
+            return env_return(terms)
         if self.baseline == "oracle":
             return true_return(terms, self.social)
         if not (self.residual and self.model.config["net"] == "linear"):

@@ -1,0 +1,88 @@
+"""`SideMirror`: an actor that reads every passing-side request as the same side (``model.actor.side_mirror``).
+
+The robot-centric frame (+x to the goal) is symmetric under the reflection y -> -y, which swaps passing on the
+left and passing on the right. `SideMirror` wraps an actor's parameter stages: an episode that asks for side -1
+is reflected (the robot-centric observation's y components, the heading, and the request itself, which becomes
++1) before the stages and the action parameters they return are reflected back. So the networks only ever see
+a request for side +1 (or none), and whatever passing habit they learn for it is, by construction, the habit
+for side -1 in the mirrored world: following both sides is one habit, not a conditional behaviour.
+
+Exact: the action box is symmetric and tanh is odd, so reflecting the pre-tanh y of ``loc`` / ``cand_actions``
+reflects the action distribution, and the log-prob of an action is the canonical distribution's log-prob of
+its reflection (a reflection has |det| = 1). Every output is written in the env's frame except the features
+(``robot_feat``, ``agent_feat``, ``cond``), which stay in the canonical frame they were computed in.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import Tensor
+
+from navidiff import keys
+from navidiff.envs.transforms import hist_key
+
+__all__ = ["MIRRORED_INPUTS", "MIRRORED_OUTPUTS", "SideMirror", "mirror_sign", "reflect"]
+
+SIDE_COLUMN = 1  # PREFERENCE (B, 3) = [social_distance, passing_side, speed_fraction]
+# columns whose sign flips under y -> -y in the robot-centric frame (navidiff.envs.transforms.robot_centric)
+_ROBOT_COLS = (2, 5, 7)  # robot_rc: theta, vy, sin(theta)
+_AGENT_COLS = (1, 3)  # agents_rc: py, vy
+MIRRORED_INPUTS = {keys.ROBOT_RC: _ROBOT_COLS, keys.AGENTS_RC: _AGENT_COLS, hist_key(keys.ROBOT_RC): _ROBOT_COLS,
+                   hist_key(keys.AGENTS_RC): _AGENT_COLS, keys.PREFERENCE: (SIDE_COLUMN,)}
+# action-like outputs: (..., 2) or (..., K, 2) with y last
+MIRRORED_OUTPUTS = (keys.LOC, keys.CAND_ACTIONS, keys.LED_MU, keys.PH_ACTION, keys.PH_FORCE)
+_WORLD_INPUTS = (keys.ROBOT_STATE, keys.AGENTS)  # world-frame keys: no reflection about the goal axis exists
+
+
+def mirror_sign(preference: Tensor) -> Tensor:
+    """(*b,) -1 where the preference asks for side -1 (the episode is reflected), +1 elsewhere."""
+    side = preference[..., SIDE_COLUMN]
+    return torch.where(side < 0, -torch.ones_like(side), torch.ones_like(side))
+
+
+def reflect(value: Tensor, sign: Tensor, cols: tuple[int, ...]) -> Tensor:
+    """``value`` (*b, ..., F) with the columns ``cols`` multiplied by ``sign`` (*b,) (broadcast over the rest)."""
+    s = sign.reshape(*sign.shape, *([1] * (value.dim() - sign.dim()))).to(value.dtype)
+    factor = torch.ones(value.shape[-1], dtype=value.dtype, device=value.device)
+    factor[list(cols)] = -1.0
+    return torch.where(s < 0, value * factor, value)
+
+
+class SideMirror(TensorDictModuleBase):
+    """Wraps an actor's parameter stages (a ``TensorDictSequential``): same in_keys (+ ``preference``) and
+    out_keys, each side -1 row computed in the reflected frame (module docstring).
+
+    in: the stages' keys (robot-centric ``robot_rc`` (*b, [T,] 9), ``agents_rc`` (*b, [T,] N, 7), masks,
+    ``preference`` (*b, 3)); out: the stages' keys, ``MIRRORED_OUTPUTS`` reflected back.
+    """
+
+    def __init__(self, module: TensorDictModuleBase) -> None:
+        super().__init__()
+        bad = [k for k in module.in_keys if k in _WORLD_INPUTS]
+        if bad:
+            raise ValueError(f"actor.side_mirror=true: the actor reads world-frame keys {bad}, which have no "
+                             "reflection about the goal axis")
+        self.module = module
+        self.in_keys = list(dict.fromkeys([*module.in_keys, keys.PREFERENCE]))
+        self.out_keys = list(module.out_keys)
+
+    def canonical(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, Tensor]:
+        """(a shallow copy of the inputs, side -1 rows reflected; the sign (*b,) to reflect outputs back)."""
+        sign = mirror_sign(tensordict.get(keys.PREFERENCE))
+        sub = tensordict.select(*self.in_keys, strict=False).clone(False)
+        for key, cols in MIRRORED_INPUTS.items():
+            value = sub.get(key, None)
+            if value is not None:
+                sub.set(key, reflect(value, sign, cols))
+        return sub, sign
+
+    def forward(self, tensordict: TensorDictBase, *args: Any, **kwargs: Any) -> TensorDictBase:
+        sub, sign = self.canonical(tensordict)
+        out = self.module(sub)
+        for key in self.out_keys:
+            value = out.get(key)
+            tensordict.set(key, reflect(value, sign, (value.shape[-1] - 1,)) if key in MIRRORED_OUTPUTS else value)
+        return tensordict

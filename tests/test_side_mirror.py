@@ -1,0 +1,121 @@
+"""`model.actor.side_mirror`: a side -1 request is the mirror image of a side +1 request, exactly."""
+from __future__ import annotations
+
+import pytest
+import torch
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from navidiff import keys
+from navidiff.deploy.export import ExportError, PolicyCore
+from navidiff.envs.transforms import hist_key
+from navidiff.models.factory import make_eps_aux_loss
+from navidiff.models.mirror import MIRRORED_INPUTS, mirror_sign, reflect
+from test_navidiff_actor import _setup
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+
+def test_reflect_by_hand() -> None:
+    pref = torch.tensor([[0.3, -1.0, 1.0], [0.3, 0.0, 1.0], [0.3, 1.0, 0.6]])
+    sign = mirror_sign(pref)
+    assert sign.tolist() == [-1.0, 1.0, 1.0]
+    x = torch.arange(12.0).view(3, 2, 2)  # (B, K, 2)
+    got = reflect(x, sign, (1,))
+    assert got.tolist() == [[[0, -1], [2, -3]], [[4, 5], [6, 7]], [[8, 9], [10, 11]]]
+    robot = torch.arange(9.0).expand(3, 9)
+    assert reflect(robot, sign, MIRRORED_INPUTS[keys.ROBOT_RC])[0].tolist() == [0, 1, -2, 3, 4, -5, 6, -7, 8]
+
+
+def _mirror_world(td, side: float):
+    """The same observation reflected about the goal axis, its request set to ``side``."""
+    out = td.clone()
+    flip = -torch.ones(td.batch_size)
+    for key, cols in MIRRORED_INPUTS.items():
+        if key != keys.PREFERENCE and key in out.keys(include_nested=True):
+            out.set(key, reflect(out.get(key), flip, cols))
+    out[keys.PREFERENCE][:, 1] = side
+    return out
+
+
+def _act(actor, td):
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        return actor(td.clone())
+
+
+def _frame(env, actor):
+    with torch.no_grad():
+        return env.rollout(4, actor, break_when_any_done=False)[:, -1]  # a frame with motion and a full history
+
+
+@pytest.mark.parametrize("experiment", ["navidiff", "navistar"])
+def test_side_minus_one_is_the_mirror_image_of_side_plus_one(experiment: str) -> None:
+    flip = -torch.ones(6)
+    for mirror in (True, False):
+        _, env, actor, _ = _setup(experiment, "algo=ppo", f"model.actor.side_mirror={str(mirror).lower()}")
+        with torch.no_grad():  # perturbed weights: the networks' outputs depend on y
+            for p in actor.parameters():
+                p.add_(0.3 * torch.randn_like(p))
+        td = _frame(env, actor)
+        left = td.clone()
+        left[keys.PREFERENCE][:, 1] = -1.0
+        right = _mirror_world(td, 1.0)
+        a, b = _act(actor, left)[keys.ACTION], _act(actor, right)[keys.ACTION]
+        assert (a - b).abs().max() > 1e-3  # the two worlds differ
+        assert torch.allclose(a, reflect(b, flip, (1,)), atol=1e-5) is mirror, (experiment, mirror)
+        if not mirror:
+            continue
+        # the distribution too: log-prob of an action = log-prob of its reflection in the mirror world
+        action = torch.rand(6, 2) * 2 - 1
+        with torch.no_grad():
+            lp_left = actor.get_dist(left.clone()).log_prob(action)
+            lp_right = actor.get_dist(right.clone()).log_prob(reflect(action, flip, (1,)))
+        torch.testing.assert_close(lp_left, lp_right, atol=1e-4, rtol=1e-5)
+        assert keys.PREFERENCE in actor.in_keys
+        # side +1 (and 0) rows pass through unreflected: the wrapper's output is its stages' own
+        plus = td.clone()
+        plus[keys.PREFERENCE][:, 1] = 1.0
+        inner = actor.module[0].module
+        loc = keys.CAND_ACTIONS if experiment == "navidiff" else keys.LOC
+        with torch.no_grad():
+            torch.testing.assert_close(actor.module[0](plus.clone())[loc], inner(plus.clone())[loc])
+
+
+def test_aux_loss_works_in_the_canonical_frame() -> None:
+    """The denoiser's epsilon loss of a side -1 step = that of its mirror-world side +1 step (reflected action)."""
+    _, env, actor, _ = _setup("navidiff", "algo=ppo", "model.actor.side_mirror=true")
+    with torch.no_grad():  # a denoiser whose prediction depends on its input
+        for p in actor.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    td = _frame(env, actor)
+    td[keys.PREFERENCE][:, 1] = -1.0
+    mirrored = _mirror_world(td, 1.0)
+    mirrored[keys.ACTION] = reflect(td[keys.ACTION], -torch.ones(6), (1,))
+    aux = make_eps_aux_loss(actor)
+    losses = []
+    for batch in (td, mirrored, td.clone().set(keys.ACTION, mirrored[keys.ACTION])):
+        torch.manual_seed(3)
+        losses.append(aux(batch))
+    torch.testing.assert_close(losses[0], losses[1])
+    assert (losses[0] - losses[2]).abs() > 1e-4  # the stored action matters: it is reflected, not ignored
+
+
+def test_collected_log_prob_is_what_the_ppo_loss_recomputes() -> None:
+    """Random-mode collection through the wrapper: the stored ``action_log_prob`` of every step (side -1 rows
+    reflected, the others not) is the recomputed ``get_dist(td).log_prob(action)`` the PPO ratio divides by."""
+    _, env, actor, _ = _setup("navidiff", "algo=ppo", "model.actor.side_mirror=true",
+                              "env.preference.sides=[-1,0,1]")
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        td = env.rollout(5, actor, break_when_any_done=False)
+    assert (td[keys.PREFERENCE][..., 1] < 0).any() and (td[keys.PREFERENCE][..., 1] >= 0).any()
+    with torch.no_grad():
+        again = actor.get_dist(td.clone()).log_prob(td[keys.ACTION])
+    torch.testing.assert_close(again, td[keys.ACTION_LOG_PROB], atol=1e-4, rtol=1e-5)
+
+
+def test_bad_value_and_export_refusal() -> None:
+    with pytest.raises(ValueError, match="actor.side_mirror='yes': must be true or false"):
+        _setup("navistar", "model.actor.side_mirror=yes")
+    _, _, actor, _ = _setup("navistar", "model.actor.side_mirror=true")
+    with pytest.raises(ExportError, match="side_mirror=true"):
+        PolicyCore(actor, 6)
+    assert hist_key(keys.ROBOT_RC) in MIRRORED_INPUTS
