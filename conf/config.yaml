@@ -47,7 +47,7 @@ eval:  # the evaluation protocol (navidiff.eval.evaluate; design.md section 5)
     default_distance: 0.25  # m, the social distance of the speed points (the env default, conf/env/navistar.yaml)
 output_dir: outputs  # root folder of single runs; multiruns go under multirun/
 action_frame: robot  # learned holonomic policies command (vx, vy) with +x towards the goal, rotated to the world frame for the simulator | world
-speed_cap: false  # true: a learned robot's command is capped at the preference's speed_fraction * v_pref, in training and wherever the policy runs (navidiff.envs.speed_cap; at full speed it is the simulator's own v_pref clip); true in experiment=navidiff
+speed_cap: none  # none | deploy: a learned robot's command is capped at the preference's speed_fraction * v_pref wherever the trained policy runs (validation, evaluation, navigate.py, Planner), training collects uncapped | train: in the training env too (navidiff.envs.speed_cap; at full speed the cap is the simulator's own v_pref clip); deploy in experiment=navidiff
 experiment_name: default  # names the training run folder and the policy in reports; experiment files set it
 run_dir: ${output_dir}/${experiment_name}/seed${seed}  # training run folder: fixed by the command (no clock), so a rerun resumes
 train:  # the training loop (navidiff.train.on_policy.run_ppo, docs/training.md)

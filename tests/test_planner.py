@@ -177,11 +177,11 @@ def test_exported_policy_gives_the_eager_actions(gaussian, record, exported, tmp
 
 
 def test_speed_cap_reaches_the_planner_eager_and_exported(gaussian, record, tmp_path) -> None:
-    """``speed_cap=true`` (same weights): every step's action is the uncapped policy's, capped at the step's
+    """``speed_cap=deploy`` (same weights): every step's action is the uncapped policy's, capped at the step's
     speed_fraction * v_pref, in the Planner on the DeployPolicy and on its export."""
     from navidiff.envs.speed_cap import cap_speed
 
-    capped, config = _build(["speed_cap=true"])
+    capped, config = _build(["speed_cap=deploy"])
     plain = _replay(Planner(gaussian[0], gaussian[1], clip=False), record)
     robot, pref = (torch.stack([s[k] for s in record]) for k in (keys.ROBOT_STATE, keys.PREFERENCE))
     want = cap_speed(plain, robot, pref)

@@ -35,25 +35,26 @@ def test_cap_by_hand() -> None:
     torch.testing.assert_close(uni, torch.tensor([[0.5, 0.3], [0.2, -1.0], [0.5, 0.5], [0.7, 2.0]]))
 
 
-@pytest.mark.parametrize("cap", [True, False])
-def test_training_env_executes_the_capped_command_and_keeps_the_sample(cap: bool) -> None:
-    cfg = make_env_config([*EMPTY, f"speed_cap={str(cap).lower()}"])
+@pytest.mark.parametrize("mode", ["train", "deploy", "none"])
+def test_training_env_executes_the_capped_command_only_under_train_and_keeps_the_sample(mode: str) -> None:
+    cfg = make_env_config([*EMPTY, f"speed_cap={mode}"])
     env = make_train_env(cfg)
     td = env.rollout(3, _constant([1.0, 0.0]), break_when_any_done=False)
     assert torch.equal(td[keys.ACTION], torch.ones(3, 3, 1) * torch.tensor([1.0, 0.0]))  # the collected sample
     speed = td["next", keys.ROBOT_STATE][..., 2:4].norm(dim=-1)
-    torch.testing.assert_close(speed, torch.full((3, 3), 0.5 if cap else 1.0))
+    torch.testing.assert_close(speed, torch.full((3, 3), 0.5 if mode == "train" else 1.0))
 
 
-def test_deployed_policy_caps_and_is_unchanged_at_full_speed() -> None:
-    cfg = make_env_config([*EMPTY, "speed_cap=true"])
+@pytest.mark.parametrize("mode", ["deploy", "train"])
+def test_deployed_policy_caps_and_is_unchanged_at_full_speed(mode: str) -> None:
+    cfg = make_env_config([*EMPTY, f"speed_cap={mode}"])
     bare = make_env(cfg, batch_size=3, seed=5, transforms=False)
     capped = deploy_policy_of(_constant([1.0, 0.0]), cfg)
     assert capped.speed_cap and capped.action_frame == "robot"
     record = rollout_events(bare, capped)
     speed = record["robot_vel"].norm(dim=-1)[record["alive"].bool()]
     torch.testing.assert_close(speed, torch.full_like(speed, 0.5))
-    full = make_env_config([*EMPTY[:-1], "speed_cap=true"])  # speed fraction 1: the cap is the v_pref clip
+    full = make_env_config([*EMPTY[:-1], f"speed_cap={mode}"])  # speed fraction 1: the cap is the v_pref clip
     plain = deploy_policy_of(_constant([1.0, 0.0]), make_env_config(EMPTY[:-1]))
     assert not plain.speed_cap
     a = rollout_events(make_env(full, batch_size=3, seed=5, transforms=False), deploy_policy_of(_constant([1.0, 0.0]), full))
@@ -63,11 +64,14 @@ def test_deployed_policy_caps_and_is_unchanged_at_full_speed() -> None:
 
 def test_bad_value_names_the_field() -> None:
     cfg = make_env_config(EMPTY)
-    cfg.speed_cap = "yes"
-    with pytest.raises(ValueError, match=r"speed_cap='yes': must be true"):
-        make_train_env(cfg)
-    with pytest.raises(ValueError, match=r"speed_cap='yes'"):
-        deploy_policy_of(_constant([1.0, 0.0]), cfg)
+    for bad in ("yes", True):
+        cfg.speed_cap = bad
+        with pytest.raises(ValueError, match=rf"speed_cap={bad!r}: allowed: none, deploy, train"):
+            make_train_env(cfg)
+        with pytest.raises(ValueError, match=rf"speed_cap={bad!r}"):
+            deploy_policy_of(_constant([1.0, 0.0]), cfg)
+    cfg.speed_cap = False  # YAML false, as null: no cap
+    assert not deploy_policy_of(_constant([1.0, 0.0]), cfg).speed_cap
 
 
 def test_checkpoint_before_the_field_resumes_with_it_off_and_a_changed_cap_is_refused(tmp_path) -> None:
@@ -79,8 +83,8 @@ def test_checkpoint_before_the_field_resumes_with_it_off_and_a_changed_cap_is_re
     old = {k: v for k, v in new.items() if k != "speed_cap"}  # written before the field existed
     atomic_save({**{k: 0 for k in CHECKPOINT_KEYS}, "config": old}, tmp_path / "old.pt")
     with pytest.warns(UserWarning, match="added since this checkpoint was written resume at their current values: "
-                                         "speed_cap=False"):
+                                         "speed_cap='none'"):
         load_resumable(tmp_path / "old.pt", new)
     atomic_save({**{k: 0 for k in CHECKPOINT_KEYS}, "config": new}, tmp_path / "capped.pt")
     with pytest.raises(ValueError, match=r"\(speed_cap differ\)"):
-        load_resumable(tmp_path / "capped.pt", {**new, "speed_cap": True})
+        load_resumable(tmp_path / "capped.pt", {**new, "speed_cap": "train"})

@@ -14,7 +14,7 @@ defaults:  # experiment=navistar plus both stage swaps and the RLHF stage
   - override /reward: preference  # teachers' true social reward = NaviSTAR's + preference terms
   - _self_  # fields below override
 experiment_name: navidiff  # run folder outputs/navidiff/seed<seed>, policy name in reports
-speed_cap: true  # the command never exceeds the preference's speed_fraction * v_pref (docs/models.md § The speed cap): without it the robot drove 0.94-0.97 of v_pref whatever it was asked (docs/metrics.md § The current pipeline)
+speed_cap: deploy  # the deployed command never exceeds the preference's speed_fraction * v_pref (docs/training.md § The speed cap): without it the robot drove 0.94-0.97 of v_pref whatever it was asked; with the cap in training too (train) the PPO stage's test success at 10 humans fell from 98.6-99.8 % to 78-88 % (3 seeds)
 pretrain:  # PPO pre-training budget (as experiment=navistar)
   num_envs: 64  # envs per batch (as experiment=navistar)
   rollout_steps: 25  # steps per env per iteration: 1600 frames

@@ -101,7 +101,7 @@ class DeployPolicy(TensorDictSequential):
         exploration: the actor's exploration type (deterministic: the Gaussian actor's squashed median,
             the diffusion actor's medoid candidate).
         speed_cap: cap the command at the preference's ``speed_fraction * v_pref`` (``navidiff.envs.speed_cap``;
-            the run's ``speed_cap``, which its training env applied too).
+            on for a run's ``speed_cap`` ``deploy`` or ``train``).
     """
 
     def __init__(self, actor: TensorDictModule, history: int, use_heading: bool = False,
@@ -152,4 +152,4 @@ def deploy_policy_of(actor: TensorDictModule, cfg: Any) -> DeployPolicy:
     """`make_deploy_policy` with a run config's ``history``, ``env.robot.kinematics``, ``action_frame`` and
     ``speed_cap`` (absent in configs before it: off)."""
     return make_deploy_policy(actor, int(cfg.history), str(cfg.env.robot.kinematics), str(cfg.action_frame),
-                              check_speed_cap(cfg.get("speed_cap")))
+                              check_speed_cap(cfg.get("speed_cap")) != "none")

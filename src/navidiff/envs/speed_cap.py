@@ -1,16 +1,17 @@
-"""The preference's speed as a cap on a learned robot's command (``speed_cap: true``, conf/config.yaml).
+"""The preference's speed as a cap on a learned robot's command (``speed_cap``, conf/config.yaml).
 
 A person who asks for "slowly" (``speed_fraction`` f < 1 of the episode's ``preference``) gets a robot
 whose command never exceeds ``f * v_pref``: `cap_speed` shrinks a holonomic (vx, vy) radially onto the
 ``f * v_pref`` disc (a unicycle's v to at most ``f * v_pref``, omega untouched). At f = 1 it is the
 simulator's own ``v_pref`` clip, so the default preference (Table I) runs exactly as without it.
 
-It belongs to the policy, not to the env: `SpeedCapAction` is the training-env transform (inverse-only,
-like `RobotCentricAction`: the collected ``ACTION`` stays the policy's own sample, whose log-prob the
-PPO ratio needs, as with the simulator's ``v_pref`` clip), `SpeedCap` the same cap as a policy module
-(`navidiff.deploy.DeployPolicy`, hence evaluation, ``recipes/navigate.py`` and the Planner). A policy
-trained without it (NaviSTAR, every checkpoint before 2026-12-21) never has it, whatever the config of
-the evaluation.
+``speed_cap`` (`SPEED_CAPS`): ``none``; ``deploy``: the cap is a governor after the trained policy,
+applied wherever it runs (`SpeedCap` in `navidiff.deploy.DeployPolicy`: validation, evaluation,
+``recipes/navigate.py``, the Planner) while training collects uncapped, exactly as without it;
+``train``: also in the training env (`SpeedCapAction`, an inverse-only transform like
+`RobotCentricAction`: the collected ``ACTION`` stays the policy's own sample, whose log-prob the PPO
+ratio needs, as with the simulator's ``v_pref`` clip), so the policy learns with it. A policy saved
+without it never has it, whatever the config of a later evaluation.
 """
 from __future__ import annotations
 
@@ -21,19 +22,23 @@ from torchrl.envs.transforms import Transform
 
 from navidiff.keys import ACTION, PREFERENCE, ROBOT_STATE
 
-__all__ = ["SpeedCap", "SpeedCapAction", "cap_speed", "check_speed_cap"]
+__all__ = ["SPEED_CAPS", "SpeedCap", "SpeedCapAction", "cap_speed", "check_speed_cap"]
+
+SPEED_CAPS = ("none", "deploy", "train")  # speed_cap: where the cap applies (module docstring)
 
 V_PREF_COLUMN = 7  # ROBOT_STATE (B, 9) = [px, py, vx, vy, radius, gx, gy, v_pref, theta]
 SPEED_COLUMN = 2  # PREFERENCE (B, 3) = [social_distance, passing_side, speed_fraction]
 
 
-def check_speed_cap(value: object) -> bool:
-    """The run config's ``speed_cap`` (None, from configs before it: off); anything but true / false raises."""
-    if value is None:
-        return False
-    if not isinstance(value, bool):
-        raise ValueError(f"speed_cap={value!r}: must be true (cap the command at speed_fraction * v_pref) or false")
-    return value
+def check_speed_cap(value: object) -> str:
+    """The run config's ``speed_cap`` as one of `SPEED_CAPS` (null / false, as in configs before it: ``none``);
+    anything else raises naming the field."""
+    if value is None or value is False:
+        return "none"
+    if value not in SPEED_CAPS:
+        raise ValueError(f"speed_cap={value!r}: allowed: {', '.join(SPEED_CAPS)} (none: no cap; deploy: the "
+                         "deployed policy's command capped at speed_fraction * v_pref; train: in training too)")
+    return str(value)
 
 
 def cap_speed(action: Tensor, robot: Tensor, preference: Tensor, unicycle: bool = False) -> Tensor:

@@ -51,9 +51,9 @@ def validation_seed(humans: int) -> int:
 def make_train_env(cfg: DictConfig) -> EnvBase:
     """``make_env(cfg)`` with ``algo.num_envs`` envs seeded with ``cfg.seed``, `RewardSum` and, when
     the actor commands in the robot-centric frame (``action_frame: robot``, holonomic robot),
-    `RobotCentricAction` (and before it, with ``speed_cap: true``, `SpeedCapAction`)."""
+    `RobotCentricAction` (and before it, with ``speed_cap: train``, `SpeedCapAction`)."""
     env = make_env(cfg, batch_size=int(cfg.algo.num_envs), seed=int(cfg.seed))
-    if check_speed_cap(cfg.get("speed_cap")):
+    if check_speed_cap(cfg.get("speed_cap")) == "train":
         env.append_transform(SpeedCapAction(str(cfg.env.robot.kinematics) == "unicycle"))
     if action_frame_of(str(cfg.action_frame), str(cfg.env.robot.kinematics)) == "robot":
         env.append_transform(RobotCentricAction())
