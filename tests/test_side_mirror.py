@@ -9,8 +9,9 @@ from navidiff import keys
 from navidiff.deploy.export import ExportError, PolicyCore
 from navidiff.envs.transforms import hist_key
 from navidiff.models.factory import make_eps_aux_loss
-from navidiff.models.mirror import MIRRORED_INPUTS, mirror_sign, reflect
+from navidiff.models.mirror import MIRRORED_INPUTS, mirror_sign, reflect, reflect_action
 from test_navidiff_actor import _setup
+from test_preference_inputs import _deterministic as _act
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -37,11 +38,6 @@ def _mirror_world(td, side: float):
     return out
 
 
-def _act(actor, td):
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        return actor(td.clone())
-
-
 def _frame(env, actor):
     with torch.no_grad():
         return env.rollout(4, actor, break_when_any_done=False)[:, -1]  # a frame with motion and a full history
@@ -61,14 +57,14 @@ def test_side_minus_one_is_the_mirror_image_of_side_plus_one(experiment: str) ->
         right = _mirror_world(td, 1.0)
         a, b = _act(actor, left)[keys.ACTION], _act(actor, right)[keys.ACTION]
         assert (a - b).abs().max() > 1e-3  # the two worlds differ
-        assert torch.allclose(a, reflect(b, flip, (1,)), atol=1e-5) is mirror, (experiment, mirror)
+        assert torch.allclose(a, reflect_action(b, flip), atol=1e-5) is mirror, (experiment, mirror)
         if not mirror:
             continue
         # the distribution too: log-prob of an action = log-prob of its reflection in the mirror world
         action = torch.rand(6, 2) * 2 - 1
         with torch.no_grad():
             lp_left = actor.get_dist(left.clone()).log_prob(action)
-            lp_right = actor.get_dist(right.clone()).log_prob(reflect(action, flip, (1,)))
+            lp_right = actor.get_dist(right.clone()).log_prob(reflect_action(action, flip))
         torch.testing.assert_close(lp_left, lp_right, atol=1e-4, rtol=1e-5)
         assert keys.PREFERENCE in actor.in_keys
         # side +1 (and 0) rows pass through unreflected: the wrapper's output is its stages' own
@@ -89,7 +85,7 @@ def test_aux_loss_works_in_the_canonical_frame() -> None:
     td = _frame(env, actor)
     td[keys.PREFERENCE][:, 1] = -1.0
     mirrored = _mirror_world(td, 1.0)
-    mirrored[keys.ACTION] = reflect(td[keys.ACTION], -torch.ones(6), (1,))
+    mirrored[keys.ACTION] = reflect_action(td[keys.ACTION], -torch.ones(6))
     aux = make_eps_aux_loss(actor)
     losses = []
     for batch in (td, mirrored, td.clone().set(keys.ACTION, mirrored[keys.ACTION])):

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import pytest
 import torch
-from tensordict.nn import TensorDictModule
 
 from navidiff import keys
 from navidiff.deploy import deploy_policy_of
@@ -11,16 +10,12 @@ from navidiff.envs.factory import make_env, make_env_config
 from navidiff.envs.speed_cap import cap_speed
 from navidiff.eval.rollout import rollout_events
 from navidiff.train.loop import load_resumable, make_train_env
+from test_train import _constant
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 EMPTY = ["env=tiny", "env.num_humans=0", "env.num_static=0", "algo.num_envs=3", "seed=5",
          "env.preference.speed_fraction_range=[0.5,0.5]"]
-
-
-def _constant(action: list[float]) -> TensorDictModule:
-    a = torch.tensor(action)
-    return TensorDictModule(lambda r: a.expand(r.shape[0], 2).clone(), in_keys=[keys.ROBOT_RC], out_keys=[keys.ACTION])
 
 
 def test_cap_by_hand() -> None:

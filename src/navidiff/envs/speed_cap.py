@@ -21,6 +21,7 @@ from torch import Tensor, nn
 from torchrl.envs.transforms import Transform
 
 from navidiff.keys import ACTION, PREFERENCE, ROBOT_STATE
+from navidiff.sim.kinematics import holonomic
 
 __all__ = ["SPEED_CAPS", "SpeedCap", "SpeedCapAction", "cap_speed", "check_speed_cap"]
 
@@ -46,9 +47,7 @@ def cap_speed(action: Tensor, robot: Tensor, preference: Tensor, unicycle: bool 
     limit = (preference[..., SPEED_COLUMN] * robot[..., V_PREF_COLUMN]).to(action.dtype)
     if unicycle:
         return torch.stack((torch.minimum(action[..., 0], limit), action[..., 1]), dim=-1)
-    norm = action.norm(dim=-1)
-    scale = torch.where(norm > limit, limit / norm.clamp_min(torch.finfo(action.dtype).tiny), torch.ones_like(norm))
-    return action * scale.unsqueeze(-1)
+    return holonomic(action, limit, torch.zeros_like(limit))[0]  # the simulator's own norm clip, at the lower limit
 
 
 class SpeedCapAction(Transform):

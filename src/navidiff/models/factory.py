@@ -30,7 +30,7 @@ from navidiff.models.heads import ACTIVATIONS, BoxTanhNormal, ConcatMLP, Gaussia
 from navidiff.models.port_hamiltonian import PortHamiltonianLayer
 from navidiff.models.condition import PREFERENCE_DIM, ConditionEncoder
 from navidiff.models.diffusion import LeapfrogHead
-from navidiff.models.mirror import SideMirror, reflect
+from navidiff.models.mirror import SideMirror, reflect_action
 from navidiff.models.mixture import UniformTanhMixture
 from navidiff.models.stages import AnchoredGaussianHead, LeapfrogStage, PortHamiltonianStage, ScaleHead
 
@@ -318,7 +318,7 @@ def make_eps_aux_loss(actor: nn.Module) -> Any:
             else:  # the denoiser works in the canonical frame: reflected inputs and action
                 out, sign = mirror.canonical(td)
                 out = features(out)
-                action = reflect(action, sign, (action.shape[-1] - 1,))
+                action = reflect_action(action, sign)
         return stage.aux_loss(action, out.get(keys.ROBOT_FEAT), out.get(keys.COND))
 
     return aux

@@ -24,7 +24,7 @@ from torch import Tensor
 from navidiff import keys
 from navidiff.envs.transforms import hist_key
 
-__all__ = ["MIRRORED_INPUTS", "MIRRORED_OUTPUTS", "SideMirror", "mirror_sign", "reflect"]
+__all__ = ["MIRRORED_INPUTS", "MIRRORED_OUTPUTS", "SideMirror", "mirror_sign", "reflect", "reflect_action"]
 
 SIDE_COLUMN = 1  # PREFERENCE (B, 3) = [social_distance, passing_side, speed_fraction]
 # columns whose sign flips under y -> -y in the robot-centric frame (navidiff.envs.transforms.robot_centric)
@@ -49,6 +49,11 @@ def reflect(value: Tensor, sign: Tensor, cols: tuple[int, ...]) -> Tensor:
     factor = torch.ones(value.shape[-1], dtype=value.dtype, device=value.device)
     factor[list(cols)] = -1.0
     return torch.where(s < 0, value * factor, value)
+
+
+def reflect_action(value: Tensor, sign: Tensor) -> Tensor:
+    """An action-like ``value`` (*b, ..., 2) (y last; a unicycle's omega) reflected where ``sign`` (*b,) is -1."""
+    return reflect(value, sign, (value.shape[-1] - 1,))
 
 
 class SideMirror(TensorDictModuleBase):
@@ -84,5 +89,5 @@ class SideMirror(TensorDictModuleBase):
         out = self.module(sub)
         for key in self.out_keys:
             value = out.get(key)
-            tensordict.set(key, reflect(value, sign, (value.shape[-1] - 1,)) if key in MIRRORED_OUTPUTS else value)
+            tensordict.set(key, reflect_action(value, sign) if key in MIRRORED_OUTPUTS else value)
         return tensordict
