@@ -71,8 +71,45 @@ def test_true_return_weights_each_validation_term() -> None:
     assert true_return(terms, social) == pytest.approx(5.0 - 0.25 * (10.0 * 0.4 + 1.0 * 2.0 + 1.0 * 3.0))
 
 
-@pytest.mark.parametrize("extra, message", [(["algo.train_reward=oracle"], "algo.train_reward='oracle'"),
-                                            (["algo=rlhf_ppo", "algo.train_reward=preference"], "must be env")])
+SIDE_ONLY = ["algo.train_reward_weights.w_dist=0", "algo.train_reward_weights.w_speed=0",
+             "algo.train_reward_weights.w_side=4"]
+
+
+def test_the_stage_weights_replace_the_teachers_for_the_ppo_stage_only(tmp_path, monkeypatch) -> None:
+    """train_reward_weights {w_dist 0, w_speed 0, w_side 4}: PPO's reward is the env reward minus 4 dt per close
+    human ahead on the wrong side, nothing else; the teachers' weights (social_config without stage) stay."""
+    cfg = _cfg("algo.train_reward=preference", *SIDE_ONLY)
+    assert (social_config(cfg).w_dist, social_config(cfg).w_side) == (10.0, 1.0)  # the teachers'
+    stage = social_config(cfg, stage=True)
+    assert (stage.w_dist, stage.w_speed, stage.w_side, stage.side_radius) == (0.0, 0.0, 4.0, 1.5)
+    wrong = 0
+    for batch in _batches(tmp_path, monkeypatch, "algo.train_reward=preference", *SIDE_ONLY):
+        cost = (batch["next"][keys.ENV_REWARD] - batch["next"][keys.REWARD]) / (4.0 * cfg.env.time_step)
+        torch.testing.assert_close(cost, cost.round())  # a whole number of wrong-side humans per step
+        assert (cost >= 0).all()
+        wrong += int(cost.sum())
+    assert wrong > 0  # sides -1 / +1 in a tiny room: some steps have a human ahead on the wrong side
+
+
+def test_a_pipelines_stage_weights_reach_its_ppo_stage_and_not_its_teachers() -> None:
+    from navidiff.train.pipeline import pretrain_config
+
+    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=[
+            "experiment=navidiff", "run_dir=/nonexistent", "pretrain.train_reward=preference",
+            "pretrain.train_reward_weights.w_side=4"])
+    sub = pretrain_config(cfg)
+    assert social_config(sub, stage=True).w_side == 4.0 and social_config(sub, stage=True).w_dist == 10.0
+    assert social_config(cfg).w_side == 1.0  # the RLHF stage's teachers
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["algo.train_reward=oracle"], "algo.train_reward='oracle'"),
+    (["algo=rlhf_ppo", "algo.train_reward=preference"], "must be env"),
+    (["algo.train_reward_weights.w_side=4"], "algo.train_reward_weights.w_side=4: only with algo.train_reward=preference"),
+    (["algo.train_reward=preference", "algo.train_reward_weights.w_dist=-1"], "w_dist=-1: must be a number >= 0"),
+    (["algo.train_reward=preference", "algo.train_reward_weights.side_radius=0"], "side_radius=0: must be a number > 0"),
+    (["algo.train_reward=preference", "+algo.train_reward_weights.w_gap=1"], "w_gap=1: unknown weight")])
 def test_a_bad_train_reward_is_refused_at_start_up(tmp_path, extra, message) -> None:
     from navidiff.objectives.ppo import check_algo
 

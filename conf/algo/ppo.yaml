@@ -22,3 +22,8 @@ max_grad_norm: 0.5  # gradient-norm clip over actor + critic parameters together
 anneal_lr: false  # true: lr decays linearly to 0 over total_frames (NaviSTAR keeps it constant)
 value_pass: one  # one: V(s') reused from the next step's V(s) where the episode goes on (one critic pass, the same values to float rounding); two: torchrl's separate pass over the next states
 train_reward: env  # env: the env reward (env.reward, NaviSTAR's; the paper's PPO stage); preference: the teachers' true social reward, env reward - dt (w_dist shortfall + w_speed speed deviation + w_side wrong-side humans) with the preference_reward weights (navidiff.train.true_reward; docs/training.md § The pre-training reward)
+train_reward_weights:  # with train_reward=preference: weights replacing preference_reward's for this stage only (null: preference_reward's); e.g. pretrain.train_reward_weights.w_dist=0 ...w_speed=0 ...w_side=4 rewards the passing side alone while the RLHF teachers keep their weights
+  w_dist: null  # per metre of gap shortfall (times dt)
+  w_speed: null  # per m/s off the preferred speed (times dt)
+  w_side: null  # per close human ahead on the wrong side (times dt)
+  side_radius: null  # m, centre distance within which a human ahead counts

@@ -30,8 +30,9 @@ from torchrl.objectives.value import GAE
 from navidiff import keys
 from navidiff.models.factory import value_head
 
-__all__ = ["ADV_EPS", "CRITIC_LOSS_TYPES", "TRAIN_REWARDS", "VALUE_PASSES", "OnePassGAE", "SharedEncoderPPOLoss",
-           "check_algo", "frames_per_batch", "make_ppo_loss", "normalize_advantage", "write_values"]
+__all__ = ["ADV_EPS", "CRITIC_LOSS_TYPES", "TRAIN_REWARDS", "TRAIN_REWARD_WEIGHTS", "VALUE_PASSES", "OnePassGAE",
+           "SharedEncoderPPOLoss", "check_algo", "check_train_reward_weights", "frames_per_batch", "make_ppo_loss",
+           "normalize_advantage", "write_values"]
 
 CRITIC_LOSS_TYPES = ("l2", "l1", "smooth_l1")
 TRAIN_REWARDS = ("env", "preference")  # algo.train_reward: env reward, or teachers' true reward (train.true_reward)
@@ -82,8 +83,33 @@ def check_algo(algo_cfg: DictConfig | Mapping[str, Any]) -> None:
     if train_reward != "env" and a.get("name") == "rlhf_ppo":
         _fail("train_reward", train_reward, "algo=rlhf_ppo trains on its feedback's reward: must be env (the "
               "teachers' true reward there is algo.learned_reward=oracle)")
+    check_train_reward_weights(a.get("train_reward_weights"), train_reward)
     if a.get("value_pass", "one") not in VALUE_PASSES:
         _fail("value_pass", a.get("value_pass"), f"allowed: {', '.join(VALUE_PASSES)}")
+
+
+TRAIN_REWARD_WEIGHTS = ("w_dist", "w_speed", "w_side", "side_radius")  # algo.train_reward_weights' fields
+
+
+def check_train_reward_weights(weights: Any, train_reward: str) -> None:
+    """``algo.train_reward_weights``: absent, or a mapping of some of `TRAIN_REWARD_WEIGHTS` to null (the
+    ``preference_reward`` weight) or, with ``train_reward: preference`` only, a number >= 0 (``side_radius`` > 0)."""
+    if weights is None:
+        return
+    if not isinstance(weights, Mapping):
+        _fail("train_reward_weights", weights, f"must be a mapping of some of {', '.join(TRAIN_REWARD_WEIGHTS)}")
+    for name, value in weights.items():
+        if name not in TRAIN_REWARD_WEIGHTS:
+            _fail(f"train_reward_weights.{name}", value, f"unknown weight; allowed: {', '.join(TRAIN_REWARD_WEIGHTS)}")
+        if value is None:
+            continue
+        if train_reward != "preference":
+            _fail(f"train_reward_weights.{name}", value, f"only with algo.train_reward=preference (here "
+                  f"{train_reward!r}); null otherwise")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0 or (
+                name == "side_radius" and value == 0):
+            _fail(f"train_reward_weights.{name}", value, "must be a number > 0" if name == "side_radius"
+                  else "must be a number >= 0")
 
 
 def frames_per_batch(algo_cfg: DictConfig | Mapping[str, Any]) -> int:

@@ -22,9 +22,13 @@ from navidiff.rlhf.teachers import SocialRewardConfig, social_reward
 __all__ = ["TrueReward", "keep_env_reward", "relabel_true", "social_config", "true_return"]
 
 
-def social_config(cfg: DictConfig) -> SocialRewardConfig:
-    """The teachers' weights (``cfg.preference_reward``, defaults where absent) at the env's time step."""
-    return SocialRewardConfig(**dict(cfg.get("preference_reward") or {}), dt=float(cfg.env.time_step))
+def social_config(cfg: DictConfig, stage: bool = False) -> SocialRewardConfig:
+    """The teachers' weights (``cfg.preference_reward``, defaults where absent) at the env's time step; with
+    ``stage`` those of the PPO stage's own reward: ``cfg.algo.train_reward_weights`` over them."""
+    weights = dict(cfg.get("preference_reward") or {})
+    if stage:
+        weights.update({k: v for k, v in dict(cfg.algo.get("train_reward_weights") or {}).items() if v is not None})
+    return SocialRewardConfig(**weights, dt=float(cfg.env.time_step))
 
 
 def keep_env_reward(batch: TensorDictBase) -> TensorDictBase:
@@ -51,10 +55,11 @@ def true_return(terms: dict[str, float], social: SocialRewardConfig) -> float:
 class TrueReward:
     """The `navidiff.train.on_policy.run_ppo` reward hook of ``algo.train_reward: preference``: every batch is
     relabelled with the true social reward before its advantages (the env reward kept at
-    ``("next", "env_reward")``); validation's trained return is the true one. No labels, no model, no state."""
+    ``("next", "env_reward")``); validation's trained return is the true one. No labels, no model, no state.
+    ``algo.train_reward_weights`` replaces the teachers' weights for this stage only."""
 
     def __init__(self, cfg: DictConfig) -> None:
-        self.social = social_config(cfg)
+        self.social = social_config(cfg, stage=True)
 
     def on_batch(self, batch: TensorDictBase) -> TensorDictBase:
         return relabel_true(keep_env_reward(batch), self.social)
