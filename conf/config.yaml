@@ -38,6 +38,7 @@ eval:  # the evaluation protocol (navidiff.eval.evaluate; design.md section 5)
   gif: false  # also write an animated GIF of the first rendered episode of each setting
   test_preference: [0.25, 0, 1.0]  # [social_distance m, passing_side, speed_fraction] of every test episode (the env default): every Table I row at the same preference, whatever it trained with; null: the env's own draw (its env.preference ranges)
   allow_config_mismatch: false  # checkpoint=...: a policy trained with another env.robot.kinematics, env.time_step, env.robot.v_pref, max_angular_speed, action_frame or history is refused (naming each field); true: warn and evaluate anyway
+  speed_cap: null  # checkpoint=... of a DeployPolicy: null tests it as saved; none / deploy rebuilds it without / with the speed cap (speed_cap above; the report names it <name>_uncapped / <name>_capped where that differs from the saved policy), e.g. to test an uncapped run's policy.pt as a deploy-capped one
   preferences: default  # default: Table I only (at test_preference); grid: recipes/evaluate.py also runs every point of preference_grid on the same test scenes (Table P: preferences.json, table_p.md)
   preference_grid:  # Table P's points (navidiff.eval.preferences; docs/metrics.md § Preference compliance)
     humans: [10]  # human counts Table P is evaluated at

@@ -225,6 +225,14 @@ def test_a_policy_trained_for_another_robot_is_refused_naming_each_field(tmp_pat
     assert f"checkpoint='{tmp_path / 'unicycle.pt'}' does not fit this env: env.robot.kinematics='holonomic' here" in out.stderr
     assert "eval.allow_config_mismatch=true to evaluate it anyway" in out.stderr
     assert not (tmp_path / "run" / "metrics.json").exists()
+    # eval.speed_cap rebuilds a DeployPolicy only: a saved ORCA robot is refused at start-up
+    torch.save({"policy": _policy(cfg, "orca"), "config": OmegaConf.to_container(cfg, resolve=True)},
+               tmp_path / "orca.pt")
+    out = subprocess.run([sys.executable, "recipes/evaluate.py", f"checkpoint={tmp_path / 'orca.pt'}", *OVERRIDES,
+                          "eval.speed_cap=deploy", f"hydra.run.dir={tmp_path / 'capped'}"], cwd=REPO_ROOT,
+                         capture_output=True, text=True, timeout=300, env={"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"})
+    assert out.returncode != 0 and "eval.speed_cap='deploy': checkpoint=" in out.stderr and "not a DeployPolicy" in out.stderr
+    assert not (tmp_path / "capped" / "metrics.json").exists()
 
 
 def test_a_bad_env_field_is_not_reported_as_an_eval_field():

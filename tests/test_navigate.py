@@ -49,11 +49,13 @@ def test_checkpoint_reading_the_preference_and_the_trained_range(tmp_path) -> No
     policy = deploy_policy_of(actor, cfg)
     torch.save({"policy": policy, "config": OmegaConf.to_container(cfg, resolve=True)}, tmp_path / "policy.pt")
     common = [f"checkpoint={tmp_path / 'policy.pt'}", *TRAINED]
-    ok = _navigate(tmp_path, "inside", *common, "command='go to the door, keep 40 cm from people, pass on the left'")
+    ok = _navigate(tmp_path, "inside", *common, "eval.speed_cap=deploy",  # the saved policy is uncapped
+                   "command='go to the door, keep 40 cm from people, pass on the left'")
     assert ok.returncode == 0, ok.stderr[-3000:]
     assert "does not read" not in ok.stderr and "outside what the policy was trained on" not in ok.stderr
     report = json.loads((tmp_path / "inside" / "navigate.json").read_text())
     assert report["reads_preference"] is True and report["preference"][:2] == [0.4, -1.0]
+    assert report["policy"] == "policy_capped"
     far = _navigate(tmp_path, "outside", *common, "command=give people plenty of space")
     assert far.returncode == 0, far.stderr[-3000:]
     assert "outside what the policy was trained on: social_distance 1.5 m (trained on 0.2-0.6 m)" in far.stderr

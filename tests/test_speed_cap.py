@@ -83,3 +83,28 @@ def test_checkpoint_before_the_field_resumes_with_it_off_and_a_changed_cap_is_re
     atomic_save({**{k: 0 for k in CHECKPOINT_KEYS}, "config": new}, tmp_path / "capped.pt")
     with pytest.raises(ValueError, match=r"\(speed_cap differ\)"):
         load_resumable(tmp_path / "capped.pt", {**new, "speed_cap": "train"})
+
+
+def test_eval_speed_cap_rebuilds_a_saved_policy_with_or_without_the_cap() -> None:
+    """eval.speed_cap: an uncapped DeployPolicy tested as `deploy` runs at the asked 0.5 m/s (reported as
+    <name>_capped), a capped one tested as `none` at the full 1 m/s (<name>_uncapped); null or the saved mode keeps
+    the very object; anything but a DeployPolicy, or an unknown mode, is refused naming the field."""
+    from navidiff.eval.config_check import check_eval_config
+    from navidiff.eval.evaluate import recap
+
+    cfg = make_env_config(EMPTY)
+    plain = deploy_policy_of(_constant([1.0, 0.0]), cfg)
+    capped, name = recap(plain, "deploy", "run", "p.pt")
+    assert capped.speed_cap and name == "run_capped" and capped.module[1] is plain.module[1]
+    uncapped, back = recap(capped, "none", "run", "p.pt")
+    assert not uncapped.speed_cap and back == "run_uncapped"
+    for policy, want in ((capped, 0.5), (uncapped, 1.0)):
+        record = rollout_events(make_env(cfg, batch_size=3, seed=5, transforms=False), policy)
+        speed = record["robot_vel"].norm(dim=-1)[record["alive"].bool()]
+        torch.testing.assert_close(speed, torch.full_like(speed, want))
+    assert recap(plain, None, "run", "p.pt") == (plain, "run") and recap(plain, "none", "run", "p.pt") == (plain, "run")
+    with pytest.raises(ValueError, match=r"eval.speed_cap='deploy': checkpoint='p.pt' holds a TensorDictModule, not"):
+        recap(_constant([1.0, 0.0]), "deploy", "run", "p.pt")
+    cfg.eval.speed_cap = "train"
+    with pytest.raises(ValueError, match=r"eval.speed_cap='train': allowed: null \(as saved\), none, deploy"):
+        check_eval_config(cfg, settings=False)

@@ -23,7 +23,7 @@ from navidiff.envs.transforms import hist_key, robot_centric
 from navidiff.keys import (ACTION, AGENT_IS_STATIC, AGENT_MASK, AGENTS, AGENTS_RC, PREFERENCE, ROBOT_RC, ROBOT_STATE,
                            STEP_COUNT)
 
-__all__ = ["DeployPolicy", "ObservationHistory", "deploy_policy_of", "make_deploy_policy"]
+__all__ = ["DeployPolicy", "ObservationHistory", "deploy_policy_of", "make_deploy_policy", "with_speed_cap"]
 
 _FRAME_KEYS = (ROBOT_RC, AGENTS_RC, AGENT_MASK, AGENT_IS_STATIC)  # = envs.factory.HISTORY_KEYS
 
@@ -153,3 +153,13 @@ def deploy_policy_of(actor: TensorDictModule, cfg: Any) -> DeployPolicy:
     ``speed_cap`` (absent in configs before it: off)."""
     return make_deploy_policy(actor, int(cfg.history), str(cfg.env.robot.kinematics), str(cfg.action_frame),
                               check_speed_cap(cfg.get("speed_cap")) != "none")
+
+
+def with_speed_cap(policy: DeployPolicy, speed_cap: bool) -> DeployPolicy:
+    """``policy`` itself when its `DeployPolicy.speed_cap` is ``speed_cap``, else a DeployPolicy of the same actor,
+    window, heading, frame and exploration with the cap added or taken out (``eval.speed_cap``)."""
+    if policy.speed_cap == bool(speed_cap):
+        return policy
+    obs = policy.module[0].module
+    return DeployPolicy(policy.module[1], obs.history, obs.use_heading, policy.action_frame, policy.exploration,
+                        speed_cap=bool(speed_cap))

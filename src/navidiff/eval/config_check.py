@@ -16,7 +16,9 @@ from navidiff.eval.preferences import PREFERENCE_MODES, grid_points
 from navidiff.sim.config import EnvConfig
 from navidiff.sim.validate import check_preference
 
-__all__ = ["check_eval_config"]
+__all__ = ["EVAL_SPEED_CAPS", "check_eval_config"]
+
+EVAL_SPEED_CAPS = ("none", "deploy")  # eval.speed_cap: rebuild a saved DeployPolicy without / with the speed cap
 
 
 def _is_int(v: Any) -> bool:
@@ -73,6 +75,9 @@ def check_eval_config(cfg: DictConfig, settings: bool = True) -> None:
             check_preference(ev["test_preference"], "eval.test_preference")
         except ValueError as err:
             errors.append(str(err))
+    cap = ev.get("speed_cap")
+    if cap is not None and cap not in EVAL_SPEED_CAPS:
+        fail("speed_cap", cap, f"allowed: null (as saved), {', '.join(EVAL_SPEED_CAPS)}")
     mode = ev.get("preferences", "default")
     if mode not in PREFERENCE_MODES:
         fail("preferences", mode, f"allowed: {', '.join(PREFERENCE_MODES)}")

@@ -86,6 +86,23 @@ def load_policy_and_config(path: str | Path) -> tuple[TensorDictModule, dict[str
     return obj, config
 
 
+def recap(policy: TensorDictModule, speed_cap: str | None, name: str, source: str) -> tuple[TensorDictModule, str]:
+    """``eval.speed_cap`` applied to a loaded checkpoint: ``null`` keeps it as saved; ``none`` / ``deploy`` rebuilds
+    a `navidiff.deploy.DeployPolicy` without / with the speed cap (`navidiff.deploy.policy.with_speed_cap`); a
+    policy so changed is reported as ``<name>_uncapped`` / ``<name>_capped``. Anything but a DeployPolicy raises."""
+    from navidiff.deploy.policy import DeployPolicy, with_speed_cap
+
+    if speed_cap is None:
+        return policy, name
+    if not isinstance(policy, DeployPolicy):
+        raise ValueError(f"eval.speed_cap={speed_cap!r}: checkpoint={source!r} holds a {type(policy).__name__}, "
+                         "not a DeployPolicy (a training run's policy.pt); use eval.speed_cap=null")
+    capped = with_speed_cap(policy, speed_cap == "deploy")
+    if capped is policy:
+        return policy, name
+    return capped, name + ("_capped" if capped.speed_cap else "_uncapped")
+
+
 # The fields a trained policy's inputs and outputs are defined by: a policy evaluated where any differs
 # reads its observations or writes its actions in another meaning (a unicycle (v, w) read as (vx, vy) ...).
 POLICY_ENV_FIELDS = ("env.robot.kinematics", "env.time_step", "env.robot.v_pref", "env.robot.max_angular_speed",
@@ -278,4 +295,4 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 
 __all__ = ["TEST_SEED_BASE", "evaluate", "evaluate_setting", "git_revision", "load_policy", "load_policy_and_config",
-           "test_seed", "with_preference", "write_json"]
+           "recap", "test_seed", "with_preference", "write_json"]
