@@ -1,0 +1,30 @@
+"""Issue 15's acceptance with the speed cap on both stages (runs/issue15/eval_capped.sh): per seed, success at 10
+humans on the test set (eval.test_preference) of the PPO stage and of the deploy-capped RLHF stage, and their
+compliance on the per-episode drawn preferences; "better" / "worse": 95 % intervals apart from the PPO stage's.
+
+    python runs/issue15/capped_table.py > runs/issue15/capped_table.md
+"""
+import json
+from pathlib import Path
+
+from table_cells import cell, mark
+
+PPO = ["outputs/issue14/nd_ppo_base/seed0", "outputs/issue15/accept/navidiff/seed1/pretrain",
+       "outputs/issue15/accept/navidiff/seed2/pretrain"]  # the RLHF stages' init_from
+METRICS = [("success_rate", "+"), ("social_score", "+"), ("preference_cost", "-"), ("distance_compliance", "+"),
+           ("speed_error", "-"), ("side_compliance", "+")]
+
+print("| seed | stage | tested | SR10 (test pref) | " + " | ".join(f"{k} (drawn prefs)" for k, _ in METRICS) + " |")
+print("|---" * (4 + len(METRICS)) + "|")
+for s, ppo in enumerate(PPO):
+    rlhf = Path(f"outputs/issue14/capped/navidiff/seed{s}")
+    rows = {}
+    for stage, run in (("ppo", Path(ppo)), ("rlhf", rlhf)):
+        test = json.loads((run / "metrics.json").read_text())
+        f = Path(f"outputs/issue15/capped_pref/seed{s}/{stage}/metrics.json")
+        rows[stage] = (test, json.loads(f.read_text())["settings"]["10"] if f.exists() else {})
+    for stage in ("ppo", "rlhf"):
+        test, drawn = rows[stage]
+        marks = [mark(drawn, rows["ppo"][1], k, sign) if stage == "rlhf" else "" for k, sign in METRICS]
+        print(f"| {s} | {stage} | {test.get('tested', 'policy.pt')} | {test['settings']['10']['success_rate']:.3f} | "
+              + " | ".join(f"{cell(drawn, k)} {m}".strip() for (k, _), m in zip(METRICS, marks)) + " |")
