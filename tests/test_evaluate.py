@@ -230,8 +230,10 @@ def test_a_policy_trained_for_another_robot_is_refused_naming_each_field(tmp_pat
                tmp_path / "orca.pt")
     out = subprocess.run([sys.executable, "recipes/evaluate.py", f"checkpoint={tmp_path / 'orca.pt'}", *OVERRIDES,
                           "eval.speed_cap=deploy", f"hydra.run.dir={tmp_path / 'capped'}"], cwd=REPO_ROOT,
-                         capture_output=True, text=True, timeout=300, env={"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"})
-    assert out.returncode != 0 and "eval.speed_cap='deploy': checkpoint=" in out.stderr and "not a DeployPolicy" in out.stderr
+                         capture_output=True, text=True, timeout=300,
+                         env={"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"})
+    assert out.returncode != 0 and "eval.speed_cap='deploy': checkpoint=" in out.stderr
+    assert "not a DeployPolicy" in out.stderr
     assert not (tmp_path / "capped" / "metrics.json").exists()
 
 

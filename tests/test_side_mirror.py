@@ -6,7 +6,7 @@ import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from navidiff import keys
-from navidiff.deploy.export import ExportError, PolicyCore
+from navidiff.deploy.export import PolicyCore
 from navidiff.envs.transforms import hist_key
 from navidiff.models.factory import make_eps_aux_loss
 from navidiff.models.mirror import MIRRORED_INPUTS, mirror_sign, reflect, reflect_action
@@ -108,10 +108,33 @@ def test_collected_log_prob_is_what_the_ppo_loss_recomputes() -> None:
     torch.testing.assert_close(again, td[keys.ACTION_LOG_PROB], atol=1e-4, rtol=1e-5)
 
 
-def test_bad_value_and_export_refusal() -> None:
+def test_bad_value() -> None:
     with pytest.raises(ValueError, match="actor.side_mirror='yes': must be true or false"):
         _setup("navistar", "model.actor.side_mirror=yes")
-    _, _, actor, _ = _setup("navistar", "model.actor.side_mirror=true")
-    with pytest.raises(ExportError, match="side_mirror=true"):
-        PolicyCore(actor, 6)
     assert hist_key(keys.ROBOT_RC) in MIRRORED_INPUTS
+
+
+@pytest.mark.parametrize("experiment", ["navidiff", "navistar"])
+def test_export_core_and_its_program_give_the_mirrored_actors_actions(experiment: str) -> None:
+    """PolicyCore of a mirrored actor (side -1, 0 and +1 rows in one batch) = the eager deterministic action;
+    torch.export of it too; and without the reflection (a plain core on the same stages) side -1 rows differ."""
+    _, env, actor, _ = _setup(experiment, "algo=ppo", "model.actor.side_mirror=true")
+    with torch.no_grad():
+        for p in actor.parameters():
+            # at 0.3, saturated candidates tie for the medoid and eager and core break the tie apart
+            p.add_(0.1 * torch.randn_like(p))
+    td = _frame(env, actor)
+    td[keys.PREFERENCE][:, 1] = torch.tensor([-1.0, 0.0, 1.0, -1.0, 1.0, -1.0])
+    eager = _act(actor, td.clone())[keys.ACTION]
+    inputs = tuple(td[hist_key(k)] for k in (keys.ROBOT_RC, keys.AGENTS_RC, keys.AGENT_MASK, keys.AGENT_IS_STATIC))
+    inputs = (*inputs, td[keys.PREFERENCE])
+    core = PolicyCore(actor, inputs[0].shape[1])
+    with torch.no_grad():
+        torch.testing.assert_close(core(*inputs), eager, atol=1e-5, rtol=0)
+        program = torch.export.export(core, inputs)
+        torch.testing.assert_close(program.module()(*inputs), eager, atol=1e-5, rtol=0)
+        core.mirror = False  # the stages alone read side -1 as asked: other actions on those rows
+        plain = core(*inputs)
+    left = td[keys.PREFERENCE][:, 1] < 0
+    assert (plain[left] - eager[left]).abs().max() > 1e-3
+    torch.testing.assert_close(plain[~left], eager[~left], atol=1e-5, rtol=0)

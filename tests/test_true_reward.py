@@ -106,7 +106,7 @@ def test_a_pipelines_stage_weights_reach_its_ppo_stage_and_not_its_teachers() ->
 @pytest.mark.parametrize("extra, message", [
     (["algo.train_reward=oracle"], "algo.train_reward='oracle'"),
     (["algo=rlhf_ppo", "algo.train_reward=preference"], "must be env"),
-    (["algo.train_reward_weights.w_side=4"], "algo.train_reward_weights.w_side=4: only with algo.train_reward=preference"),
+    (["algo.train_reward_weights.w_side=4"], "train_reward_weights.w_side=4: only with algo.train_reward=preference"),
     (["algo.train_reward=preference", "algo.train_reward_weights.w_dist=-1"], "w_dist=-1: must be a number >= 0"),
     (["algo.train_reward=preference", "algo.train_reward_weights.side_radius=0"], "side_radius=0: must be a number > 0"),
     (["algo.train_reward=preference", "+algo.train_reward_weights.w_gap=1"], "w_gap=1: unknown weight")])

@@ -38,7 +38,7 @@ from navidiff import keys
 from navidiff.files import read_file
 from navidiff.envs.transforms import AGENT_RC_DIM, ROBOT_RC_DIM, hist_key
 from navidiff.models.heads import BoxTanhNormal
-from navidiff.models.mirror import SideMirror
+from navidiff.models.mirror import MIRRORED_INPUTS, SideMirror, mirror_sign, reflect, reflect_action
 from navidiff.models.mixture import UniformTanhMixture
 from navidiff.models.stages import PortHamiltonianStage
 
@@ -77,9 +77,9 @@ class PolicyCore(nn.Module):
     def __init__(self, actor: TensorDictModule, history: int) -> None:
         super().__init__()
         seq, dist = actor.module[0], actor.module[-1]
-        if isinstance(seq, SideMirror):
-            raise ExportError("export: this actor reflects side -1 requests (model.actor.side_mirror=true), which "
-                              "PolicyCore does not capture; deploy it eagerly: Planner.from_checkpoint(policy.pt)")
+        self.mirror = isinstance(seq, SideMirror)  # side -1 rows run reflected (navidiff.models.mirror)
+        if self.mirror:
+            seq = seq.module
         self.stages = nn.ModuleList(m.module for m in _leaves(seq))
         self._keys = [(list(m.in_keys), list(m.out_keys)) for m in _leaves(seq)]
         if any(isinstance(m, PortHamiltonianStage) and not (m.layer.fast and not m.layer.debug) for m in self.stages):
@@ -106,11 +106,15 @@ class PolicyCore(nn.Module):
             values[k] = w[:, -1]
             if self.history > 0:
                 values[hist_key(k)] = w
+        sign = mirror_sign(preference) if self.mirror else preference[:, 0]
+        if self.mirror:  # the SideMirror's canonical frame: side -1 rows reflected, the request read as +1
+            values = {k: reflect(v, sign, MIRRORED_INPUTS[k]) if k in MIRRORED_INPUTS else v for k, v in values.items()}
         for stage, (in_keys, out_keys) in zip(self.stages, self._keys):
             out = stage(*(values[k] for k in in_keys))
             out = out if isinstance(out, tuple) else (out,)
             values.update(zip(out_keys, out))
-        actions = self.low + (self.high - self.low) * (torch.tanh(values[self._loc_key]) + 1.0) / 2.0
+        loc = reflect_action(values[self._loc_key], sign) if self.mirror else values[self._loc_key]
+        actions = self.low + (self.high - self.low) * (torch.tanh(loc) + 1.0) / 2.0
         if not self.mixture:
             return actions
         cost = (actions.unsqueeze(-2) - actions.unsqueeze(-3)).norm(dim=-1).sum(-1)  # (B, K): medoid, as the mixture
