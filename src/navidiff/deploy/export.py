@@ -106,14 +106,16 @@ class PolicyCore(nn.Module):
             values[k] = w[:, -1]
             if self.history > 0:
                 values[hist_key(k)] = w
-        sign = mirror_sign(preference) if self.mirror else preference[:, 0]
-        if self.mirror:  # the SideMirror's canonical frame: side -1 rows reflected, the request read as +1
+        sign = mirror_sign(preference) if self.mirror else None
+        if sign is not None:  # the SideMirror's canonical frame: side -1 rows reflected, the request read as +1
             values = {k: reflect(v, sign, MIRRORED_INPUTS[k]) if k in MIRRORED_INPUTS else v for k, v in values.items()}
         for stage, (in_keys, out_keys) in zip(self.stages, self._keys):
             out = stage(*(values[k] for k in in_keys))
             out = out if isinstance(out, tuple) else (out,)
             values.update(zip(out_keys, out))
-        loc = reflect_action(values[self._loc_key], sign) if self.mirror else values[self._loc_key]
+        loc = values[self._loc_key]
+        if sign is not None:  # the action parameters back in the world's frame
+            loc = reflect_action(loc, sign)
         actions = self.low + (self.high - self.low) * (torch.tanh(loc) + 1.0) / 2.0
         if not self.mixture:
             return actions
