@@ -6,6 +6,8 @@
 #   JOBS="navidiff:0 navidiff:1 navidiff:2 navidiff_mirror:0:model.actor.side_mirror=true" bash runs/issue14/pipeline_grid.sh
 # The RLHF stage alone from an existing PPO stage (the same training as the full pipeline's; no PPO-stage grid then):
 #   JOBS="navidiff:1:pretrain=null,algo.init_from=outputs/issue15/accept/navidiff/seed1/pretrain/checkpoint.pt" ...
+# SEP sets the overrides' separator (default ","; SEP=";" for a list value such as
+#   JOBS="d08:0:model.actor.side_mirror=true;env.preference.social_distance_range=[0.2,0.8]" SEP=";").
 # Records: outputs/issue14/capped/<name>/seed<N> (training), outputs/issue14/table_p_capped/<name>/seed<N>[/pretrain]
 # (grids). Run from the repository root; PY / PYTHONPATH pick the interpreter and the code (a snapshot worktree).
 cd "$(dirname "$0")/../.."
@@ -17,7 +19,7 @@ for job in $JOBS; do
   run=outputs/issue14/capped/$name/seed$seed
   grid=outputs/issue14/table_p_capped/$name/seed$seed
   [ -f $run/metrics.json ] || $PY recipes/train.py experiment=navidiff seed=$seed experiment_name=$name \
-    output_dir=outputs/issue14/capped train.progress=false threads=1 ${over//,/ }
+    output_dir=outputs/issue14/capped train.progress=false threads=1 ${over//${SEP:-,}/ }
   [ -f $run/metrics.json ] || continue  # stopped before the end: the same command resumes it
   tested=$($PY -c "import json, sys; print(json.load(open(sys.argv[1]))['tested'].split()[0])" $run/metrics.json)
   [ -f $grid/preferences.json ] || WANDB_MODE=disabled $PY $P checkpoint=$run/$tested seed=$seed hydra.run.dir=$grid
