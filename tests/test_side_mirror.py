@@ -9,7 +9,7 @@ from navidiff import keys
 from navidiff.deploy.export import PolicyCore
 from navidiff.envs.transforms import hist_key
 from navidiff.models.factory import make_eps_aux_loss
-from navidiff.models.mirror import MIRRORED_INPUTS, mirror_sign, reflect, reflect_action
+from navidiff.models.mirror import MIRRORED_INPUTS, mirror_sign, reflect, reflect_action, reflect_inputs
 from test_navidiff_actor import _setup
 from test_preference_inputs import _deterministic as _act
 
@@ -30,11 +30,9 @@ def test_reflect_by_hand() -> None:
 def _mirror_world(td, side: float):
     """The same observation reflected about the goal axis, its request set to ``side``."""
     out = td.clone()
-    flip = -torch.ones(td.batch_size)
-    for key, cols in MIRRORED_INPUTS.items():
-        if key != keys.PREFERENCE and key in out.keys(include_nested=True):
-            out.set(key, reflect(out.get(key), flip, cols))
-    out[keys.PREFERENCE][:, 1] = side
+    present = {k: out.get(k) for k in MIRRORED_INPUTS if k in out.keys(include_nested=True)}
+    out.update(reflect_inputs(present, -torch.ones(td.batch_size)))
+    out[keys.PREFERENCE][:, 1] = side  # the request as asked, not its reflection
     return out
 
 

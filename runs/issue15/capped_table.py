@@ -3,8 +3,10 @@ humans on the test set (eval.test_preference) of the PPO stage and of the deploy
 compliance on the per-episode drawn preferences; "better" / "worse": 95 % intervals apart from the PPO stage's.
 
     python runs/issue15/capped_table.py > runs/issue15/capped_table.md
+    python runs/issue15/capped_table.py nd_mirror_side2 > runs/issue15/capped_table_nd_mirror_side2.md   # NAME=... eval_capped.sh
 """
 import json
+import sys
 from pathlib import Path
 
 from table_cells import cell, mark
@@ -16,12 +18,15 @@ METRICS = [("success_rate", "+"), ("social_score", "+"), ("preference_cost", "-"
 
 print("| seed | stage | tested | SR10 (test pref) | " + " | ".join(f"{k} (drawn prefs)" for k, _ in METRICS) + " |")
 print("|---" * (4 + len(METRICS)) + "|")
+NAME = sys.argv[1] if len(sys.argv) > 1 else "navidiff"
 for s, ppo in enumerate(PPO):
-    rlhf = Path(f"outputs/issue14/capped/navidiff/seed{s}")
+    rlhf = Path(f"outputs/issue14/capped/{NAME}/seed{s}")
+    ppo = ppo if NAME == "navidiff" else rlhf / "pretrain"
+    pref = Path("outputs/issue15/capped_pref") / ("" if NAME == "navidiff" else NAME) / f"seed{s}"
     rows = {}
     for stage, run in (("ppo", Path(ppo)), ("rlhf", rlhf)):
         test = json.loads((run / "metrics.json").read_text())
-        f = Path(f"outputs/issue15/capped_pref/seed{s}/{stage}/metrics.json")
+        f = pref / stage / "metrics.json"
         rows[stage] = (test, json.loads(f.read_text())["settings"]["10"] if f.exists() else {})
     for stage in ("ppo", "rlhf"):
         test, drawn = rows[stage]

@@ -38,7 +38,7 @@ from navidiff import keys
 from navidiff.files import read_file
 from navidiff.envs.transforms import AGENT_RC_DIM, ROBOT_RC_DIM, hist_key
 from navidiff.models.heads import BoxTanhNormal
-from navidiff.models.mirror import MIRRORED_INPUTS, SideMirror, mirror_sign, reflect, reflect_action
+from navidiff.models.mirror import SideMirror, mirror_sign, reflect_action, reflect_inputs
 from navidiff.models.mixture import UniformTanhMixture
 from navidiff.models.stages import PortHamiltonianStage
 
@@ -108,7 +108,7 @@ class PolicyCore(nn.Module):
                 values[hist_key(k)] = w
         sign = mirror_sign(preference) if self.mirror else None
         if sign is not None:  # the SideMirror's canonical frame: side -1 rows reflected, the request read as +1
-            values = {k: reflect(v, sign, MIRRORED_INPUTS[k]) if k in MIRRORED_INPUTS else v for k, v in values.items()}
+            values = reflect_inputs(values, sign)
         for stage, (in_keys, out_keys) in zip(self.stages, self._keys):
             out = stage(*(values[k] for k in in_keys))
             out = out if isinstance(out, tuple) else (out,)

@@ -14,17 +14,19 @@ its reflection (a reflection has |det| = 1). Every output is written in the env'
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import NestedKey, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import Tensor
 
 from navidiff import keys
 from navidiff.envs.transforms import hist_key
 
-__all__ = ["MIRRORED_INPUTS", "MIRRORED_OUTPUTS", "SideMirror", "mirror_sign", "reflect", "reflect_action"]
+__all__ = ["MIRRORED_INPUTS", "MIRRORED_OUTPUTS", "SideMirror", "mirror_sign", "reflect", "reflect_action",
+           "reflect_inputs"]
 
 SIDE_COLUMN = 1  # PREFERENCE (B, 3) = [social_distance, passing_side, speed_fraction]
 # columns whose sign flips under y -> -y in the robot-centric frame (navidiff.envs.transforms.robot_centric)
@@ -56,6 +58,12 @@ def reflect_action(value: Tensor, sign: Tensor) -> Tensor:
     return reflect(value, sign, (value.shape[-1] - 1,))
 
 
+def reflect_inputs(values: Mapping[NestedKey, Tensor], sign: Tensor) -> dict[NestedKey, Tensor]:
+    """``values`` with each ``MIRRORED_INPUTS`` entry reflected where ``sign`` (*b,) is -1, the rest as given: the
+    one reflection of the inputs that `SideMirror`, the exported `PolicyCore` and the tests share."""
+    return {k: reflect(v, sign, MIRRORED_INPUTS[k]) if k in MIRRORED_INPUTS else v for k, v in values.items()}
+
+
 class SideMirror(TensorDictModuleBase):
     """Wraps an actor's parameter stages (a ``TensorDictSequential``): same in_keys (+ ``preference``) and
     out_keys, each side -1 row computed in the reflected frame (module docstring).
@@ -78,10 +86,8 @@ class SideMirror(TensorDictModuleBase):
         """(a shallow copy of the inputs, side -1 rows reflected; the sign (*b,) to reflect outputs back)."""
         sign = mirror_sign(tensordict.get(keys.PREFERENCE))
         sub = tensordict.select(*self.in_keys, strict=False).clone(False)
-        for key, cols in MIRRORED_INPUTS.items():
-            value = sub.get(key, None)
-            if value is not None:
-                sub.set(key, reflect(value, sign, cols))
+        present = {k: sub.get(k) for k in MIRRORED_INPUTS if sub.get(k, None) is not None}
+        sub.update(reflect_inputs(present, sign))
         return sub, sign
 
     def forward(self, tensordict: TensorDictBase, *args: Any, **kwargs: Any) -> TensorDictBase:
