@@ -109,10 +109,60 @@ def test_a_pipelines_stage_weights_reach_its_ppo_stage_and_not_its_teachers() ->
     (["algo.train_reward_weights.w_side=4"], "train_reward_weights.w_side=4: only with algo.train_reward=preference"),
     (["algo.train_reward=preference", "algo.train_reward_weights.w_dist=-1"], "w_dist=-1: must be a number >= 0"),
     (["algo.train_reward=preference", "algo.train_reward_weights.side_radius=0"], "side_radius=0: must be a number > 0"),
-    (["algo.train_reward=preference", "+algo.train_reward_weights.w_gap=1"], "w_gap=1: unknown weight")])
+    (["algo.train_reward=preference", "+algo.train_reward_weights.w_gap=1"], "w_gap=1: unknown weight"),
+    (["algo.train_reward=preference", "algo.train_reward_weights.w_pass=-2"], "w_pass=-2: must be a number >= 0")])
 def test_a_bad_train_reward_is_refused_at_start_up(tmp_path, extra, message) -> None:
     from navidiff.objectives.ppo import check_algo
 
     cfg = _cfg(*extra)
     with pytest.raises(ValueError, match=message.replace("'", ".")):
         check_algo(cfg.algo)
+
+
+def _step_batch(side: float) -> "TensorDict":
+    """One step (B = 1, T = 1): the robot (radius 0.3, v_pref 1) drives 0.25 m along +x; three humans: at
+    (0.2, 0.5) (crosses abeam on its left: a pass on the right), at (0.2, -0.5) (a pass on the left), at
+    (0.2, 2.0) (abeam outside the 1.5 m radius: no pass)."""
+    from tensordict import TensorDict
+
+    def state(x: float) -> tuple:
+        robot = torch.tensor([[[x, 0.0, 1.0, 0.0, 0.3, 4.0, 0.0, 1.0, 0.0]]])
+        agents = torch.tensor([[[[0.2, 0.5, 0.0, 0.0, 0.3], [0.2, -0.5, 0.0, 0.0, 0.3], [0.2, 2.0, 0.0, 0.0, 0.3]]]])
+        return robot, agents
+
+    (r0, a0), (r1, a1) = state(0.0), state(0.25)
+    mask, static = torch.ones(1, 1, 3, dtype=torch.bool), torch.zeros(1, 1, 3, dtype=torch.bool)
+    pref = torch.tensor([[[0.25, side, 1.0]]])
+    return TensorDict({keys.ROBOT_STATE: r0, keys.AGENTS: a0, keys.AGENT_MASK: mask, keys.AGENT_IS_STATIC: static,
+                       keys.PREFERENCE: pref, "next": {keys.ROBOT_STATE: r1, keys.AGENTS: a1, keys.AGENT_MASK: mask,
+                                                       keys.AGENT_IS_STATIC: static}}, batch_size=[1, 1])
+
+
+@pytest.mark.parametrize("side, wrong", [(1.0, 1), (-1.0, 1), (0.0, 0)])
+def test_wrong_passes_count_the_metrics_passes_on_the_other_side(side, wrong) -> None:
+    """Hand case: one human passed on each side and one beyond the radius; whichever side is asked, the other
+    pass is wrong (1); no side asked, none."""
+    from navidiff.train.true_reward import wrong_passes
+
+    assert wrong_passes(_step_batch(side), radius=1.5).tolist() == [[wrong]]
+    batch = _step_batch(side)
+    batch["next", keys.ROBOT_STATE][..., 2:4] = 0.0  # standing still: no pass (the metric's moving steps)
+    assert wrong_passes(batch, radius=1.5).tolist() == [[0]]
+    assert wrong_passes(_step_batch(side), radius=0.5).tolist() == [[0]]  # |(-0.05, 0.5)| > 0.5: outside
+
+
+def test_w_pass_charges_each_wrong_side_pass_of_the_ppo_stage(tmp_path, monkeypatch) -> None:
+    """train_reward_weights.w_pass 3 (the other terms 0): every PPO batch's reward is the env reward minus 3 per
+    wrong-side pass of its steps (wrong_passes, recomputed here), some > 0; the teachers' weights do not change."""
+    from navidiff.train.true_reward import wrong_passes
+
+    extra = ["algo.train_reward=preference", "algo.train_reward_weights.w_dist=0", "algo.train_reward_weights.w_speed=0",
+             "algo.train_reward_weights.w_side=0", "algo.train_reward_weights.w_pass=3"]
+    assert social_config(_cfg(*extra), stage=True).w_side == 0.0
+    total = 0
+    for batch in _batches(tmp_path, monkeypatch, *extra):
+        nxt = batch["next"]
+        n = wrong_passes(batch, 1.5).to(nxt[keys.REWARD].dtype).reshape(nxt[keys.REWARD].shape)
+        torch.testing.assert_close(nxt[keys.ENV_REWARD] - nxt[keys.REWARD], 3.0 * n)
+        total += int(n.sum())
+    assert total > 0  # sides -1 / +1 among three humans in a tiny room: some passes on the wrong side

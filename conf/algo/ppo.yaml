@@ -27,3 +27,4 @@ train_reward_weights:  # with train_reward=preference: weights replacing prefere
   w_speed: null  # per m/s off the preferred speed (times dt)
   w_side: null  # per close human ahead on the wrong side (times dt)
   side_radius: null  # m, centre distance within which a human ahead counts
+  w_pass: null  # per human passed on the wrong side (a pass as the side_compliance metric counts it; this stage only, the teachers have no such term; null = 0)

@@ -16,7 +16,7 @@ from torch import Tensor
 from navidiff.eval.metrics import masked_mean
 
 __all__ = ["MOVING_FRACTION", "SIDE_RADIUS", "compliance", "human_gap", "pass_sides", "preference_cost",
-           "record_preference_terms"]
+           "record_preference_terms", "step_passes"]
 
 MOVING_FRACTION = 0.05  # a step is "moving" when the executed speed exceeds this fraction of v_pref
 SIDE_RADIUS = 1.5  # m, centre distance within which a human crossing abeam counts as passed (the teachers' side_radius)
@@ -38,6 +38,22 @@ def human_gap(record: Mapping[str, Tensor]) -> Tensor:
     return gap.amin(-1)
 
 
+def step_passes(rel_a: Tensor, rel_b: Tensor, vel: Tensor, present: Tensor, moving: Tensor,
+                radius: float = SIDE_RADIUS) -> tuple[Tensor, Tensor]:
+    """The passes of one step (definition: `pass_sides`): (..., N) bool ``passed``, (..., N) side (+1 / -1 / 0).
+
+    Args:
+        rel_a, rel_b: (..., N, 2) human minus robot position at states t and t + 1; vel: (..., 2) the step's
+            executed velocity; present: (..., N) humans present at both states; moving: (...) bool.
+    """
+    h = (vel / torch.linalg.vector_norm(vel, dim=-1).clamp_min(1e-12).unsqueeze(-1)).unsqueeze(-2)  # (..., 1, 2)
+    ahead_a, ahead_b = (rel_a * h).sum(-1), (rel_b * h).sum(-1)
+    lateral = h[..., 0] * rel_b[..., 1] - h[..., 1] * rel_b[..., 0]
+    near = torch.linalg.vector_norm(rel_b, dim=-1) < radius
+    passed = moving.unsqueeze(-1) & present & (ahead_a > 0) & (ahead_b <= 0) & near
+    return passed, torch.sign(lateral).to(torch.long)
+
+
 def pass_sides(record: Mapping[str, Tensor], radius: float = SIDE_RADIUS) -> tuple[Tensor, Tensor]:
     """Passes of humans and the side of each: (B, T, N) bool ``passed``, (B, T, N) side (+1 / -1 / 0).
 
@@ -50,15 +66,10 @@ def pass_sides(record: Mapping[str, Tensor], radius: float = SIDE_RADIUS) -> tup
     vel = record["robot_vel"]
     speed = torch.linalg.vector_norm(vel, dim=-1)
     moving = record["alive"].bool() & (speed > MOVING_FRACTION * record["v_pref"][:, None])
-    h = (vel / speed.clamp_min(1e-12).unsqueeze(-1)).unsqueeze(-2)  # (B, T, 1, 2)
     rel_a = record["agents"][:, :-1] - record["robot"][:, :-1, None, :]
     rel_b = record["agents"][:, 1:] - record["robot"][:, 1:, None, :]
-    ahead_a, ahead_b = (rel_a * h).sum(-1), (rel_b * h).sum(-1)
-    lateral = h[..., 0] * rel_b[..., 1] - h[..., 1] * rel_b[..., 0]
     humans = _humans(record)
-    near = torch.linalg.vector_norm(rel_b, dim=-1) < radius
-    passed = moving.unsqueeze(-1) & humans[:, :-1] & humans[:, 1:] & (ahead_a > 0) & (ahead_b <= 0) & near
-    return passed, torch.sign(lateral).to(torch.long)
+    return step_passes(rel_a, rel_b, vel, humans[:, :-1] & humans[:, 1:], moving, radius)
 
 
 def compliance(record: Mapping[str, Tensor], side_radius: float = SIDE_RADIUS) -> dict[str, Tensor]:

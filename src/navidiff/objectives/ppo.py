@@ -88,7 +88,7 @@ def check_algo(algo_cfg: DictConfig | Mapping[str, Any]) -> None:
         _fail("value_pass", a.get("value_pass"), f"allowed: {', '.join(VALUE_PASSES)}")
 
 
-TRAIN_REWARD_WEIGHTS = ("w_dist", "w_speed", "w_side", "side_radius")  # algo.train_reward_weights' fields
+TRAIN_REWARD_WEIGHTS = ("w_dist", "w_speed", "w_side", "side_radius", "w_pass")  # algo.train_reward_weights' fields
 
 
 def check_train_reward_weights(weights: Any, train_reward: str) -> None:
