@@ -54,3 +54,37 @@ def test_condition_reads_only_the_newest_frame_and_ignores_padding_and_order() -
 def test_condition_bad_sizes_name_the_field(field: str) -> None:
     with pytest.raises(ValueError, match=f"condition.{field}=0"):
         ConditionEncoder(7, history=0, **{field: 0})
+
+
+def test_pref_norm_centres_and_scales_only_the_preference_columns() -> None:
+    """normalize: cond's first 3 columns = (pref - [0.4, 0, 0.8]) / [0.2, 1, 0.2] (hand values: 0.2 m -> -1,
+    0.6 m -> +1, f* 0.6 -> -1, 1.0 -> +1, the side as given), the pooled columns unchanged; the state_dict is the
+    plain encoder's, so a checkpoint loads either way; a non-bool is refused naming the field."""
+    torch.manual_seed(0)
+    plain = ConditionEncoder(7, history=3, width=4).double()
+    norm = ConditionEncoder(7, history=3, width=4, normalize=True).double()
+    assert set(norm.state_dict()) == set(plain.state_dict())
+    norm.load_state_dict(plain.state_dict())
+    _, agents, mask, static = _inputs(b=2)
+    pref = torch.tensor([[0.2, -1.0, 0.6], [0.6, 1.0, 1.0]], dtype=torch.float64)
+    got, ref = norm(pref, agents, mask, static), plain(pref, agents, mask, static)
+    torch.testing.assert_close(got[:, :3], torch.tensor([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]], dtype=torch.float64))
+    torch.testing.assert_close(got[:, 3:], ref[:, 3:])
+    with pytest.raises(ValueError, match="actor.pref_norm=1"):
+        ConditionEncoder(7, history=0, normalize=1)
+
+
+def test_pref_norm_reaches_the_navidiff_actor_from_the_config() -> None:
+    from navidiff import keys
+    from test_navidiff_actor import _setup
+
+    outs = {}
+    for flag in ("false", "true"):
+        _, env, actor, _ = _setup("navidiff", f"model.actor.pref_norm={flag}")
+        td = env.reset()
+        with torch.no_grad():
+            actor(td)
+        outs[flag] = (td[keys.PREFERENCE], td[keys.COND][:, :3])
+    pref, raw = outs["false"]
+    torch.testing.assert_close(raw, pref)
+    torch.testing.assert_close(outs["true"][1], (outs["true"][0] - torch.tensor([0.4, 0.0, 0.8])) / torch.tensor([0.2, 1.0, 0.2]))

@@ -254,6 +254,7 @@ def make_diffusion_actor(
     default_interaction_type: str = "deterministic",
     init_reads_cond: bool = False,
     side_mirror: bool = False,
+    pref_norm: bool = False,
 ) -> ProbabilisticActor:
     """Leapfrog diffusion actor (``model/actor=diffusion``; NaviSTAR+Diff, and NaviDIFF with ``ph``).
 
@@ -263,7 +264,8 @@ def make_diffusion_actor(
     `UniformTanhMixture` over the K candidates in the action box -> ``action``, ``action_log_prob``.
     The deterministic action is the medoid candidate. ``init_reads_cond``: the LED initializer
     (mu, log-variance, C) reads I_C as well as ``robot_feat`` (the denoiser always does). ``side_mirror``: the
-    stages run in the frame where a side -1 request reads as +1 (`SideMirror`).
+    stages run in the frame where a side -1 request reads as +1 (`SideMirror`). ``pref_norm``: I_C carries the
+    preference centred and scaled (`ConditionEncoder`'s ``normalize``).
     """
     interaction = _interaction(default_interaction_type)
     if not isinstance(init_reads_cond, bool):
@@ -271,7 +273,7 @@ def make_diffusion_actor(
     low, high = _box(action_spec)
     obs = encoder_in_keys(history)
     enc = _encoder_stage(encoder, obs, agents=ph is not None)
-    cond_net = ConditionEncoder(agent_dim, history, width=cond_width)
+    cond_net = ConditionEncoder(agent_dim, history, width=cond_width, normalize=pref_norm)
     cond = TensorDictModule(cond_net, in_keys=[keys.PREFERENCE, *obs[1:]], out_keys=[keys.COND])
     head = LeapfrogHead(encoder.d_model, cond_net.out_dim, low.numel(), candidates, steps, beta_start, beta_end,
                         leap, hidden, time_embed, noise_scale, anchored=ph is not None, init_cond=init_reads_cond)
