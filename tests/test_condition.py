@@ -88,3 +88,22 @@ def test_pref_norm_reaches_the_navidiff_actor_from_the_config() -> None:
     pref, raw = outs["false"]
     torch.testing.assert_close(raw, pref)
     torch.testing.assert_close(outs["true"][1], (outs["true"][0] - torch.tensor([0.4, 0.0, 0.8])) / torch.tensor([0.2, 1.0, 0.2]))
+
+
+def test_an_encoder_pickled_before_pref_norm_still_runs_raw() -> None:
+    """A policy.pt saved before the option holds a ConditionEncoder without ``normalize`` or its buffers: unpickled
+    by today's class it must give the raw preference (it did not: AttributeError in every Table P grid)."""
+    import io
+
+    torch.manual_seed(0)
+    enc = ConditionEncoder(7, history=3, width=4).double()
+    pref, agents, mask, static = _inputs()
+    ref = enc(pref, agents, mask, static)
+    del enc.__dict__["normalize"]  # the attributes an old pickle lacks
+    for name in ("centre", "spread"):
+        del enc._buffers[name]
+    buf = io.BytesIO()
+    torch.save(enc, buf)
+    buf.seek(0)
+    old = torch.load(buf, weights_only=False)
+    torch.testing.assert_close(old(pref, agents, mask, static), ref)

@@ -48,6 +48,8 @@ class ConditionEncoder(nn.Module):
         normalize: the preference columns of ``cond`` centred and scaled (module docstring).
     """
 
+    normalize = False  # class default: an encoder pickled before the option (a saved policy.pt) reads as raw
+
     def __init__(self, agent_dim: int, history: int, width: int = 16, hidden: int = 32,
                  normalize: bool = False) -> None:
         super().__init__()
