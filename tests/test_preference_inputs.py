@@ -87,7 +87,8 @@ def test_passing_side_moves_the_ph_action_only_with_side_force():
     """`model.ph.side_force` > 0: the passing side alone changes ph_action (U_side); at 0 (the default) it does
     not; and a scene whose agents are all static obstacles gets no side force."""
     for force in (0.0, 2.0):
-        _, env, actor, _ = _setup("navidiff", f"model.ph.side_force={force}", "model.ph.side_radius=20.0")
+        _, env, actor, _ = _setup("navidiff", f"model.ph.side_force={force}", "model.ph.side_radius=20.0",
+                                  "model.actor.side_mirror=false")  # the PH layer's own reading of the side
         td = env.reset()
         left, right = _with_preference(td, [0.25, -1.0, 1.0]), _with_preference(td, [0.25, 1.0, 1.0])
         a, b = (_deterministic(actor, t)[keys.PH_ACTION] for t in (left, right))
