@@ -165,6 +165,11 @@ def stage_overrides(root: Path, experiment: str, stage: str) -> list[str]:
     ppo = OmegaConf.load(root / "conf" / "algo" / "ppo.yaml")
     fields = [f"algo.{k}={json.dumps(v)}" for k, v in node.items()
               if k not in LAYOUT_FIELDS and not isinstance(v, (dict, list)) and v != ppo.get(k)]
+    for k, v in node.items():  # a mapping field (train_reward_weights): each set entry that differs from algo/ppo's
+        if isinstance(v, dict):
+            base = ppo.get(k) or {}
+            fields += [f"algo.{k}.{sub}={json.dumps(sv)}" for sub, sv in v.items()
+                       if sv is not None and sv != base.get(sub)]
     return [*STAGE_OVERRIDES[stage], *fields]
 RATIO_FIELDS = ("train_frames_per_s", "collect_frames_per_s", "update_frames_per_s")
 

@@ -341,6 +341,25 @@ def test_bench_train_runs_a_pipeline_stage_as_configured() -> None:
     assert bench.stage_overrides(REPO_ROOT, "navistar", "all") == []
 
 
+def test_bench_train_passes_a_stages_reward_weights(tmp_path) -> None:
+    """A stage with `train_reward_weights` set (a mapping field) is benchmarked with them: one override per set
+    entry (it was skipped, so such a stage ran with the teachers' weights)."""
+    import importlib.util
+    import shutil
+
+    spec = importlib.util.spec_from_file_location("bench_train", REPO_ROOT / "recipes" / "bench_train.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    shutil.copytree(REPO_ROOT / "conf", tmp_path / "conf")
+    exp = tmp_path / "conf" / "experiment" / "navidiff.yaml"
+    exp.write_text(exp.read_text().replace("pretrain:  #", "pretrain:\n  train_reward: preference\n"
+                                           "  train_reward_weights: {w_dist: 0.0, w_side: 2.0}\n  #", 1))
+    over = bench.stage_overrides(tmp_path, "navidiff", "pretrain")
+    assert 'algo.train_reward="preference"' in over
+    assert {"algo.train_reward_weights.w_dist=0.0", "algo.train_reward_weights.w_side=2.0"} <= set(over)
+    assert not any(o.startswith("algo.train_reward_weights.w_speed") for o in over)  # null: the teachers'
+
+
 def test_truncated_or_corrupt_files_name_the_file_and_say_what_to_do(tmp_path):
     """Every loader of a navidiff file (training checkpoint, policy.pt, Planner, exported program) turns
     a torn copy into one ValueError naming the path, not a bare UnpicklingError / zip error."""
