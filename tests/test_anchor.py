@@ -43,7 +43,9 @@ def test_anchor_term_and_its_dual_step_by_hand(tmp_path) -> None:
     _, actor, td = _actor_and_states(cfg)
     anchor = PolicyAnchor(actor, actor, coeff=2.0, bound=0.01, lr=0.1)
     td = anchor.label(td)
-    assert td.get(keys.ANCHOR_LOC).shape == (td.numel(), actor.module[0][-2].module.head.candidates, 2)
+    stages = actor.module[0]
+    stages = getattr(stages, "module", stages) if not hasattr(stages, "__getitem__") else stages  # a SideMirror wraps them
+    assert td.get(keys.ANCHOR_LOC).shape == (td.numel(), stages[-2].module.head.candidates, 2)
     loss, loss_coeff, stats = anchor.loss(td)
     assert float(loss.detach()) == 0.0 and stats["anchor_rms"] == 0.0
     anchor.step(loss_coeff)  # D = 0 < bound^2: the weight's log falls by lr (Adam's first step)
