@@ -9,6 +9,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from navidiff import keys
+from navidiff.models.mirror import SideMirror
 from navidiff.train.anchor import COEFF_MIN, PolicyAnchor, component_actions
 from navidiff.train.checkpoint import checkpoint_digest, load_checkpoint, warm_start
 from navidiff.train.logging import CSVWriter
@@ -44,7 +45,8 @@ def test_anchor_term_and_its_dual_step_by_hand(tmp_path) -> None:
     anchor = PolicyAnchor(actor, actor, coeff=2.0, bound=0.01, lr=0.1)
     td = anchor.label(td)
     stages = actor.module[0]
-    stages = getattr(stages, "module", stages) if not hasattr(stages, "__getitem__") else stages  # a SideMirror wraps them
+    if isinstance(stages, SideMirror):  # model.actor.side_mirror=true wraps the stages
+        stages = stages.module
     assert td.get(keys.ANCHOR_LOC).shape == (td.numel(), stages[-2].module.head.candidates, 2)
     loss, loss_coeff, stats = anchor.loss(td)
     assert float(loss.detach()) == 0.0 and stats["anchor_rms"] == 0.0

@@ -38,15 +38,18 @@ def human_gap(record: Mapping[str, Tensor]) -> Tensor:
     return gap.amin(-1)
 
 
-def step_passes(rel_a: Tensor, rel_b: Tensor, vel: Tensor, present: Tensor, moving: Tensor,
+def step_passes(rel_a: Tensor, rel_b: Tensor, vel: Tensor, v_pref: Tensor, present: Tensor,
                 radius: float = SIDE_RADIUS) -> tuple[Tensor, Tensor]:
     """The passes of one step (definition: `pass_sides`): (..., N) bool ``passed``, (..., N) side (+1 / -1 / 0).
 
     Args:
         rel_a, rel_b: (..., N, 2) human minus robot position at states t and t + 1; vel: (..., 2) the step's
-            executed velocity; present: (..., N) humans present at both states; moving: (...) bool.
+            executed velocity; v_pref: broadcastable to (...), the step moves when ``|vel|`` exceeds
+            ``MOVING_FRACTION * v_pref``; present: (..., N) humans present at both states (and the step alive).
     """
-    h = (vel / torch.linalg.vector_norm(vel, dim=-1).clamp_min(1e-12).unsqueeze(-1)).unsqueeze(-2)  # (..., 1, 2)
+    speed = torch.linalg.vector_norm(vel, dim=-1)
+    moving = speed > MOVING_FRACTION * v_pref
+    h = (vel / speed.clamp_min(1e-12).unsqueeze(-1)).unsqueeze(-2)  # (..., 1, 2)
     ahead_a, ahead_b = (rel_a * h).sum(-1), (rel_b * h).sum(-1)
     lateral = h[..., 0] * rel_b[..., 1] - h[..., 1] * rel_b[..., 0]
     near = torch.linalg.vector_norm(rel_b, dim=-1) < radius
@@ -63,13 +66,11 @@ def pass_sides(record: Mapping[str, Tensor], radius: float = SIDE_RADIUS) -> tup
     ``sign(h x (p_h - p_r))`` at state t + 1: +1 (human on the robot's left: the robot passes on the right),
     -1 the opposite, 0 exactly on the heading line.
     """
-    vel = record["robot_vel"]
-    speed = torch.linalg.vector_norm(vel, dim=-1)
-    moving = record["alive"].bool() & (speed > MOVING_FRACTION * record["v_pref"][:, None])
     rel_a = record["agents"][:, :-1] - record["robot"][:, :-1, None, :]
     rel_b = record["agents"][:, 1:] - record["robot"][:, 1:, None, :]
     humans = _humans(record)
-    return step_passes(rel_a, rel_b, vel, humans[:, :-1] & humans[:, 1:], moving, radius)
+    present = record["alive"].bool().unsqueeze(-1) & humans[:, :-1] & humans[:, 1:]
+    return step_passes(rel_a, rel_b, record["robot_vel"], record["v_pref"][:, None], present, radius)
 
 
 def compliance(record: Mapping[str, Tensor], side_radius: float = SIDE_RADIUS) -> dict[str, Tensor]:

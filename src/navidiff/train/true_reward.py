@@ -24,7 +24,7 @@ import torch
 from torch import Tensor
 
 from navidiff import keys
-from navidiff.eval.compliance import MOVING_FRACTION, step_passes
+from navidiff.eval.compliance import step_passes
 from navidiff.rlhf.segments import STATE_KEYS
 from navidiff.rlhf.teachers import SocialRewardConfig, social_reward
 
@@ -68,10 +68,8 @@ def wrong_passes(batch: TensorDictBase, radius: float) -> Tensor:
     agents, agents_b = batch.get(keys.AGENTS), nxt.get(keys.AGENTS)
     present = (batch.get(keys.AGENT_MASK) & ~batch.get(keys.AGENT_IS_STATIC)
                & nxt.get(keys.AGENT_MASK) & ~nxt.get(keys.AGENT_IS_STATIC))
-    vel = robot_b[..., 2:4]
-    moving = torch.linalg.vector_norm(vel, dim=-1) > MOVING_FRACTION * robot[..., 7]
     passed, side = step_passes(agents[..., 0:2] - robot[..., None, 0:2], agents_b[..., 0:2] - robot_b[..., None, 0:2],
-                               vel, present, moving, radius)
+                               robot_b[..., 2:4], robot[..., 7], present, radius)
     wanted = batch.get(keys.PREFERENCE)[..., 1].round().to(torch.long)
     wrong = passed & (side != wanted.unsqueeze(-1)) & (wanted != 0).unsqueeze(-1)
     return wrong.sum(-1)
