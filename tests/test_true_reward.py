@@ -141,7 +141,8 @@ def _step_batch(side: float) -> "TensorDict":
 @pytest.mark.parametrize("side, wrong", [(1.0, 1), (-1.0, 1), (0.0, 0)])
 def test_wrong_passes_count_the_metrics_passes_on_the_other_side(side, wrong) -> None:
     """Hand case: one human passed on each side and one beyond the radius; whichever side is asked, the other
-    pass is wrong (1); no side asked, none."""
+    pass is wrong (1); no side asked, none; with only the human on the left, wrong only when the left is asked
+    (passing_side -1), which pins the sign convention."""
     from navidiff.train.true_reward import wrong_passes
 
     assert wrong_passes(_step_batch(side), radius=1.5).tolist() == [[wrong]]
@@ -149,6 +150,10 @@ def test_wrong_passes_count_the_metrics_passes_on_the_other_side(side, wrong) ->
     batch["next", keys.ROBOT_STATE][..., 2:4] = 0.0  # standing still: no pass (the metric's moving steps)
     assert wrong_passes(batch, radius=1.5).tolist() == [[0]]
     assert wrong_passes(_step_batch(side), radius=0.5).tolist() == [[0]]  # |(-0.05, 0.5)| > 0.5: outside
+    batch = _step_batch(side)
+    for k in (keys.AGENT_MASK, ("next", keys.AGENT_MASK)):  # only the human passed on the robot's left remains
+        batch[k][..., 1] = False
+    assert wrong_passes(batch, radius=1.5).tolist() == [[{1.0: 0, -1.0: 1, 0.0: 0}[side]]]  # the side's sign
 
 
 def test_w_pass_charges_each_wrong_side_pass_of_the_ppo_stage(tmp_path, monkeypatch) -> None:
