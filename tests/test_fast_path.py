@@ -23,9 +23,12 @@ pytestmark = pytest.mark.usefixtures("one_thread")
 
 SMALL = ["env=tiny", "env.num_humans=3", "algo.num_envs=4", "algo.rollout_steps=30", "algo.epochs=2",
          "threads=1", "dtype=float64", "model.encoder.d_model=16", "model.encoder.ffn=32", "seed=5"]
-STAGES = {"navistar": [], "navistar_ph": ["model.ph.hidden=16"],
-          "navidiff": ["algo=ppo", "pretrain=null", "model.ph.hidden=16", "model.actor.hidden=32",
-                       "model.actor.candidates=4"]}
+_DIFF = ["experiment=navidiff", "algo=ppo", "pretrain=null", "model.ph.hidden=16", "model.actor.hidden=32",
+         "model.actor.candidates=4"]
+# name -> overrides; navidiff_mirror: the side-mirrored actor, whose shared-encoder critic reads the canonical frame
+STAGES = {"navistar": ["experiment=navistar"], "navistar_ph": ["experiment=navistar_ph", "model.ph.hidden=16"],
+          "navidiff": [*_DIFF, "model.actor.side_mirror=false"],
+          "navidiff_mirror": [*_DIFF, "model.actor.side_mirror=true"]}
 REFERENCE = ["model.encoder.fast=false", "algo.value_pass=two"]
 
 
@@ -43,9 +46,9 @@ def _build(overrides: list[str]):
     return cfg, env, actor, critic, loss, gae
 
 
-@pytest.mark.parametrize("experiment", sorted(STAGES))
-def test_fast_path_gives_the_reference_losses_and_update(experiment: str) -> None:
-    base = [f"experiment={experiment}", *SMALL, *STAGES[experiment]]
+@pytest.mark.parametrize("stage", sorted(STAGES))
+def test_fast_path_gives_the_reference_losses_and_update(stage: str) -> None:
+    base = [*STAGES[stage], *SMALL]
     cfg, env, actor, critic, loss, gae = _build(base)
     has_ph = str(cfg.model.ph._target_).endswith("make_port_hamiltonian")
     ref_over = base + REFERENCE + (["model.ph.fast=false"] if has_ph else [])
@@ -100,8 +103,8 @@ def test_write_values_copies_the_next_steps_value_and_evaluates_episode_ends() -
         write_values(batch.reshape(-1), critic)
 
 
-@pytest.mark.parametrize("experiment", sorted(STAGES))
-def test_shared_encoder_loss_equals_the_two_pass_loss_on_one_encoder(experiment: str) -> None:
+@pytest.mark.parametrize("stage", sorted(STAGES))
+def test_shared_encoder_loss_equals_the_two_pass_loss_on_one_encoder(stage: str) -> None:
     """``model.critic.share_encoder``: the loss runs the encoder once (the value head reads the robot_feat the
     actor pass wrote); the reference is torchrl's non-functional ClipPPOLoss whose critic is the whole chain
     (encoder run again). Same GAE values, loss terms, gradients and parameters after one update."""
@@ -110,8 +113,7 @@ def test_shared_encoder_loss_equals_the_two_pass_loss_on_one_encoder(experiment:
     from navidiff.models.factory import value_head
     from navidiff.objectives.ppo import SharedEncoderPPOLoss
 
-    cfg, env, actor, critic, loss, gae = _build([f"experiment={experiment}", *SMALL, *STAGES[experiment],
-                                                 "model.critic.share_encoder=true"])
+    cfg, env, actor, critic, loss, gae = _build([*STAGES[stage], *SMALL, "model.critic.share_encoder=true"])
     assert isinstance(loss, SharedEncoderPPOLoss)
     head = value_head(critic)
     enc = {id(p) for p in critic[0].parameters()}

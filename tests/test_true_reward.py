@@ -99,8 +99,31 @@ def test_a_pipelines_stage_weights_reach_its_ppo_stage_and_not_its_teachers() ->
             "experiment=navidiff", "run_dir=/nonexistent", "pretrain.train_reward=preference",
             "pretrain.train_reward_weights.w_side=4"])
     sub = pretrain_config(cfg)
-    assert social_config(sub, stage=True).w_side == 4.0 and social_config(sub, stage=True).w_dist == 10.0
+    assert social_config(sub, stage=True).w_side == 4.0 and social_config(sub, stage=True).w_dist == 0.0  # experiment's
     assert social_config(cfg).w_side == 1.0  # the RLHF stage's teachers
+
+
+def test_experiment_navidiff_pretrains_mirrored_on_the_side_term_alone() -> None:
+    """The shipped pipeline (docs/training.md § The pre-training reward): side-mirrored actor, the PPO stage on the env
+    reward plus 2 dt per close wrong-side human (no distance or speed term), the teachers at their own weights; the
+    paper's pipeline is the swap back on the command line."""
+    from navidiff.train.pipeline import pretrain_config
+
+    with initialize_config_dir(config_dir=str(REPO_ROOT / "conf"), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["experiment=navidiff", "run_dir=/nonexistent"])
+        paper = compose(config_name="config", overrides=["experiment=navidiff", "run_dir=/nonexistent",
+                                                          "pretrain.train_reward=env", "model.actor.side_mirror=false",
+                                                          "pretrain.train_reward_weights=null"])
+    sub = pretrain_config(cfg)
+    assert cfg.model.actor.side_mirror is True and sub.algo.train_reward == "preference"
+    stage = social_config(sub, stage=True)
+    assert (stage.w_dist, stage.w_speed, stage.w_side) == (0.0, 0.0, 2.0)
+    teachers = social_config(cfg)
+    assert (teachers.w_dist, teachers.w_speed, teachers.w_side) == (10.0, 1.0, 1.0)
+    assert pretrain_config(paper).algo.train_reward == "env" and paper.model.actor.side_mirror is False
+    from navidiff.objectives.ppo import check_algo
+
+    check_algo(pretrain_config(paper).algo)  # the paper's swap passes the start-up check
 
 
 @pytest.mark.parametrize("extra, message", [

@@ -3,7 +3,9 @@
 # at the PH action and conditioned on I_C; PPO pre-training (node `pretrain`, NaviSTAR's PPO values), then RLHF: PPO
 # on a reward model learned from preferences (algo=rlhf_ppo, reward=preference; the paper fine-tunes with SAC, which is
 # algo=rlhf: on this CPU budget SAC did not improve the preference terms even on the true reward, PPO did; docs/training.md
-# § Fine-tuning on PPO). sweep=ablation keeps only the PPO stage.
+# § Fine-tuning on PPO). Since 2026-12-22 the actor is side-mirrored and the PPO stage trains on the env reward plus the
+# passing-side term (the paper's pipeline: pretrain.train_reward=env pretrain.train_reward_weights=null model.actor.side_mirror=false).
+# sweep=ablation keeps only the PPO stage.
 #   python recipes/train.py experiment=navidiff      # outputs/navidiff/seed0/{pretrain/, labels.sqlite, policy.pt}
 defaults:  # experiment=navistar plus both stage swaps and the RLHF stage
   - navistar  # conf/experiment/navistar.yaml
@@ -21,9 +23,15 @@ pretrain:  # PPO pre-training budget (as experiment=navistar)
   total_frames: 200000  # frames of pre-training; over 1M frames this stage's curves flatten at ~700k (docs/training.md § Learning curves), the budget proposed for Table I
   lr: 1.0e-3  # as experiment=navistar
   anneal_lr: true  # as experiment=navistar: linear decay to 0 over the stage's frames
+  train_reward: preference  # the env reward plus the teachers' passing-side term (weights below), so that the stage forms the requested passing habit (with the mirror: one habit for both sides); the paper's PPO stage is pretrain.train_reward=env (docs/training.md § The pre-training reward)
+  train_reward_weights:  # this stage only; the RLHF teachers keep preference_reward's weights
+    w_dist: 0.0  # no distance term here: the RLHF stage's learned reward adds it (with it, dist_side5, success fell to 89.8-99.2 % and the side habit formed on 1 seed of 3)
+    w_speed: 0.0  # no speed term: speed_cap deploy caps the command
+    w_side: 2.0  # per close human ahead on the wrong side (times dt): 3 seeds, requested side 74-93 % on seeds 0 and 1, 31-46 % on seed 2 (docs/metrics.md § Side mirror with a side reward)
 model:  # I_C into every network that judges it (measured on Table P, seed 0: docs/models.md)
   actor:  # conf/model/actor/diffusion.yaml
     init_reads_cond: true  # the LED initializer reads I_C too
+    side_mirror: true  # side -1 requests run in the reflected frame where they read as +1: one passing habit serves both sides (docs/models.md § Side mirror); the paper's actor: false
   critic:  # conf/model/critic/value.yaml
     reads_preference: true  # V(s) reads the preference (the reward's preference terms depend on it)
 algo:  # the RLHF stage (conf/algo/rlhf_ppo.yaml; the PPO values above apply to `pretrain` only). Set here because experiment=navistar's algo values (400k frames, ...) would win over the algo group's; issue 15's SAC stage is algo=rlhf algo.num_envs=32 algo.total_frames=32000

@@ -481,4 +481,15 @@ def make_critic(model_cfg: DictConfig, env: Any, actor: nn.Module | None = None)
     else:
         encoder = make_encoder(model_cfg.encoder, **sizes)
     critic = build(model_cfg.critic, encoder=encoder, history=sizes["history"])
+    if value_head(critic) is not None and any(isinstance(m, SideMirror) for m in actor.modules()):
+        critic = _canonical_critic(critic)
     return _place(critic, env, sizes["history"])
+
+
+def _canonical_critic(chain: TensorDictSequential) -> TensorDictSequential:
+    """A shared-encoder critic of a side-mirrored actor: its encoder stage runs in the actor's canonical frame
+    (`SideMirror`), so V(s) from the robot_feat the actor wrote and V(s') from the chain (``write_values``'
+    episode ends and rollout ends) read the same features."""
+    out = TensorDictSequential(SideMirror(chain[0]), chain[1])
+    out.__dict__[SHARED_CRITIC] = True
+    return out
