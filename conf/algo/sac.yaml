@@ -30,3 +30,4 @@ max_grad_norm: 10.0  # gradient-norm clip per optimizer (actor, Q, alpha)
 anchor_coeff: 0.0  # weight of the actor's anchor to the pre-trained policy (navidiff.train.anchor; issue 15): actor loss += coeff * D, D = mean squared distance of the two policies' component actions (normalised units: 1 = half the box width); 0 = plain SAC; needs init_from or a pretrain stage
 anchor_bound: null  # null: the fixed weight anchor_coeff; a number: keep sqrt(D) <= this by dual ascent on the weight (starting at anchor_coeff), like SAC's temperature
 anchor_lr: 0.05  # anchor_bound: Adam learning rate of log(weight) (a step moves the weight by up to ~5 %)
+anchor_kp: 1.0  # anchor_bound: proportional gain; the weight applied is exp(log(weight) + kp * max(0, D / bound^2 - 1)), so a violation is answered in the same minibatch (PI Lagrangian, navidiff.train.anchor); 0 = plain dual ascent

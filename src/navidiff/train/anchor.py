@@ -15,7 +15,12 @@ pre-trained policy as the behaviour.
 
 Two ways to weigh it: a fixed ``coeff`` (``bound`` None), or a bound: ``sqrt(D) <= bound`` kept by dual
 ascent on ``log coeff`` (``loss_coeff = log_coeff * (bound^2 - D)``, Adam at ``lr``, clamped to
-``[COEFF_MIN, COEFF_MAX]``), the way SAC tunes its temperature. ``coeff`` is then the starting weight.
+``[COEFF_MIN, COEFF_MAX]``), the way SAC tunes its temperature. ``coeff`` is then the starting weight. Dual
+ascent alone lags: while the bound is slack the weight falls step after step, and when the actor then drifts
+past the bound it takes as many steps (and Adam's momentum) to climb back. So the weight applied to a
+minibatch adds a proportional term, ``exp(log coeff + kp * max(0, D / bound^2 - 1))``: a PI controller of the
+Lagrange multiplier (Stooke, Achiam and Abbeel 2020, "Responsive safety in RL by PID Lagrangian methods"),
+which answers a violation in the same minibatch; ``kp = 0`` is plain dual ascent.
 """
 from __future__ import annotations
 
@@ -53,8 +58,9 @@ class PolicyAnchor:
     """
 
     def __init__(self, actor: TensorDictModule, pretrained: TensorDictModule, coeff: float, bound: float | None = None,
-                 lr: float = 0.05) -> None:
+                 lr: float = 0.05, kp: float = 0.0) -> None:
         self.actor = actor
+        self.kp = float(kp)
         self.frozen = copy.deepcopy(pretrained).requires_grad_(False).eval()
         self.bound = None if bound is None else float(bound)
         self.log_coeff = torch.tensor(math.log(float(coeff)), requires_grad=self.bound is not None)
@@ -71,7 +77,11 @@ class PolicyAnchor:
 
     def loss(self, sample: TensorDictBase) -> tuple[Tensor, Tensor | None, dict[str, float]]:
         dev = (component_actions(self.actor, sample) - sample.get(keys.ANCHOR_LOC)).pow(2).sum(-1).mean()
-        coeff = self.log_coeff.detach().exp()
+        log_coeff = self.log_coeff.detach()
+        if self.bound is not None and self.kp > 0:  # the proportional term: the violation of this minibatch
+            log_coeff = (log_coeff + self.kp * (dev.detach() / self.bound ** 2 - 1).clamp_min(0)).clamp_max(
+                math.log(COEFF_MAX))
+        coeff = log_coeff.exp()
         loss_coeff = None if self.bound is None else self.log_coeff * (self.bound ** 2 - dev.detach())
         return coeff * dev, loss_coeff, {"anchor_rms": float(dev.detach().sqrt()), "anchor_coeff": float(coeff)}
 

@@ -126,7 +126,7 @@ def check_sac(algo: DictConfig, pretrained: bool = False) -> None:
 
 
 def check_anchor(algo: DictConfig, pretrained: bool = False) -> None:
-    """``algo.anchor_coeff`` / ``anchor_bound`` / ``anchor_lr``, checked at start-up."""
+    """``algo.anchor_coeff`` / ``anchor_bound`` / ``anchor_lr`` / ``anchor_kp``, checked at start-up."""
     coeff, bound, lr = algo.get("anchor_coeff"), algo.get("anchor_bound"), algo.get("anchor_lr")
     if isinstance(coeff, bool) or not isinstance(coeff, (int, float)) or not coeff >= 0:
         raise ValueError(f"algo.anchor_coeff={coeff!r}: must be a number >= 0 (0: plain SAC, no anchor)")
@@ -138,6 +138,9 @@ def check_anchor(algo: DictConfig, pretrained: bool = False) -> None:
                          "algo.anchor_coeff, which must be > 0 (e.g. 1.0)")
     if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not lr > 0:
         raise ValueError(f"algo.anchor_lr={lr!r}: must be a number > 0")
+    kp = algo.get("anchor_kp", 0.0)
+    if isinstance(kp, bool) or not isinstance(kp, (int, float)) or not kp >= 0:
+        raise ValueError(f"algo.anchor_kp={kp!r}: must be a number >= 0 (0: plain dual ascent)")
     if coeff > 0 and not (algo.get("init_from") or pretrained):
         raise ValueError(f"algo.anchor_coeff={coeff}: the anchor needs a pre-trained policy; set algo.init_from "
                          "(a PPO checkpoint.pt) or a `pretrain` stage, or algo.anchor_coeff=0")
@@ -151,7 +154,8 @@ def make_anchor(cfg: DictConfig, env: Any, actor: TensorDictModule) -> PolicyAnc
         return None
     pretrained, _ = make_models(cfg, env)
     warm_start(str(algo.init_from), {"actor": pretrained})
-    return PolicyAnchor(actor, pretrained, float(algo.anchor_coeff), algo.anchor_bound, float(algo.anchor_lr))
+    return PolicyAnchor(actor, pretrained, float(algo.anchor_coeff), algo.anchor_bound, float(algo.anchor_lr),
+                        float(algo.get("anchor_kp", 0.0)))
 
 
 def make_sac_loss(algo: DictConfig, actor: TensorDictModule, qvalue: TensorDictModule) -> tuple[SACLoss, SoftUpdate]:
