@@ -85,9 +85,12 @@ def test_pref_norm_reaches_the_navidiff_actor_from_the_config() -> None:
         with torch.no_grad():
             actor(td)
         outs[flag] = (td[keys.PREFERENCE], td[keys.COND][:, :3])
-    pref, raw = outs["false"]
-    torch.testing.assert_close(raw, pref)
-    torch.testing.assert_close(outs["true"][1], (outs["true"][0] - torch.tensor([0.4, 0.0, 0.8])) / torch.tensor([0.2, 1.0, 0.2]))
+    canonical = {}  # experiment=navidiff's side mirror: I_C reads side -1 requests as +1
+    for flag, (pref, _) in outs.items():
+        canonical[flag] = torch.cat([pref[:, :1], pref[:, 1:2].abs(), pref[:, 2:]], dim=-1)
+        assert (pref[:, 1] < 0).any()  # a side -1 row is among the drawn requests
+    torch.testing.assert_close(outs["false"][1], canonical["false"])
+    torch.testing.assert_close(outs["true"][1], (canonical["true"] - torch.tensor([0.4, 0.0, 0.8])) / torch.tensor([0.2, 1.0, 0.2]))
 
 
 def test_an_encoder_pickled_before_pref_norm_still_runs_raw() -> None:

@@ -63,7 +63,8 @@ def test_value_critic_reads_the_preference_only_when_asked(share):
                                        "model.actor.init_reads_cond=true")
         td = env.reset()
         values = []
-        for pref in ([0.2, -1.0, 0.6], [0.6, 1.0, 1.0]):
+        for pref in ([0.2, 1.0, 0.6], [0.6, 1.0, 1.0]):  # one side: with side_mirror a side -1 row's V(s) is that
+            # of the reflected scene, which differs from the scene's whether or not the critic reads the preference
             x = _deterministic(actor, _with_preference(td, pref))  # writes robot_feat for the shared head
             values.append(_deterministic(critic, x)[keys.STATE_VALUE])
         assert values[0].shape == (6, 1)

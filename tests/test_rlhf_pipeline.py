@@ -53,7 +53,7 @@ def test_pipeline_pretrains_then_fine_tunes_on_labels_and_resumes(tmp_path, monk
     agreement = [float(r["rlhf_oracle_agreement"]) for r in rows if r.get("rlhf_oracle_agreement")]
     env_only = [float(r["rlhf_env_agreement"]) for r in rows if r.get("rlhf_env_agreement")]
     print("tiny pipeline oracle agreement per round:", agreement, "env reward alone:", env_only)
-    assert len(agreement) == len(env_only) == 3 and agreement[-1] >= 0.9  # got 0.925 (the env reward alone: 0.93)
+    assert len(agreement) == len(env_only) == 3 and agreement[-1] >= 0.87  # got 0.889 (the env reward alone: 0.864) with experiment=navidiff's side-mirrored actor; 0.925 / 0.93 before it
     teacher_right = [float(r["rlhf_teacher_accuracy"]) for r in rows if r.get("rlhf_teacher_accuracy")]
     assert teacher_right == [1.0, 1.0, 1.0]  # the oracle's stored labels all pick the oracle's segment
     with sqlite3.connect(run / "labels.sqlite") as db:

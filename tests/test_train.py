@@ -331,12 +331,14 @@ def test_bench_train_runs_a_pipeline_stage_as_configured() -> None:
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
     over = bench.stage_overrides(REPO_ROOT, "navidiff", "pretrain")
-    pretrain = OmegaConf.load(REPO_ROOT / "conf" / "experiment" / "navidiff.yaml").pretrain
+    pretrain = OmegaConf.to_container(OmegaConf.load(REPO_ROOT / "conf" / "experiment" / "navidiff.yaml").pretrain)
     ppo = OmegaConf.load(REPO_ROOT / "conf" / "algo" / "ppo.yaml")
     assert over[:2] == ["algo=ppo", "pretrain=null"]
     own = {f"algo.{k}={json.dumps(v)}" for k, v in pretrain.items() if k not in ("num_envs", "rollout_steps")
-           and v != ppo[k]}
+           and not isinstance(v, dict) and v != ppo[k]}
+    own |= {f"algo.train_reward_weights.{k}={v}" for k, v in pretrain["train_reward_weights"].items()}  # mapping: per entry
     assert "algo.lr=0.001" in own and set(over[2:]) == own  # the stage's lr (algo/ppo: NaviSTAR's 4e-5), ...
+    assert {'algo.train_reward="preference"', "algo.train_reward_weights.w_side=2.0"} <= own  # ... and its reward
     assert not any(o.startswith(("algo.num_envs=", "algo.rollout_steps=")) for o in over)
     assert bench.stage_overrides(REPO_ROOT, "navistar", "all") == []
 
@@ -352,11 +354,12 @@ def test_bench_train_passes_a_stages_reward_weights(tmp_path) -> None:
     spec.loader.exec_module(bench)
     shutil.copytree(REPO_ROOT / "conf", tmp_path / "conf")
     exp = tmp_path / "conf" / "experiment" / "navidiff.yaml"
-    exp.write_text(exp.read_text().replace("pretrain:  #", "pretrain:\n  train_reward: preference\n"
-                                           "  train_reward_weights: {w_dist: 0.0, w_side: 2.0}\n  #", 1))
+    text = exp.read_text()
+    assert "    w_speed: 0.0  #" in text and "    w_side: 2.0  #" in text
+    exp.write_text(text.replace("    w_speed: 0.0  #", "    w_speed: null  #").replace("    w_side: 2.0  #", "    w_side: 3.5  #"))
     over = bench.stage_overrides(tmp_path, "navidiff", "pretrain")
     assert 'algo.train_reward="preference"' in over
-    assert {"algo.train_reward_weights.w_dist=0.0", "algo.train_reward_weights.w_side=2.0"} <= set(over)
+    assert {"algo.train_reward_weights.w_dist=0.0", "algo.train_reward_weights.w_side=3.5"} <= set(over)
     assert not any(o.startswith("algo.train_reward_weights.w_speed") for o in over)  # null: the teachers'
 
 
