@@ -49,6 +49,7 @@ eval:  # the evaluation protocol (navidiff.eval.evaluate; design.md section 5)
 output_dir: outputs  # root folder of single runs; multiruns go under multirun/
 action_frame: robot  # learned holonomic policies command (vx, vy) with +x towards the goal, rotated to the world frame for the simulator | world
 speed_cap: none  # none | deploy: a learned robot's command is capped at the preference's speed_fraction * v_pref wherever the trained policy runs (validation, evaluation, navigate.py, Planner), training collects uncapped | train: in the training env too (navidiff.envs.speed_cap; at full speed the cap is the simulator's own v_pref clip); deploy in experiment=navidiff
+side_habit_episodes: 0  # a pipeline with a `pretrain` stage and a side-mirrored actor: validation episodes (side +1 asked) on which the PPO stage's passing habit is read before fine-tuning; under half of the passes on the requested side -> model.actor.canonical_side swapped for the fine-tuning stage (navidiff.train.habit); 0 = keep; experiment=navidiff: 200
 experiment_name: default  # names the training run folder and the policy in reports; experiment files set it
 run_dir: ${output_dir}/${experiment_name}/seed${seed}  # training run folder: fixed by the command (no clock), so a rerun resumes
 train:  # the training loop (navidiff.train.on_policy.run_ppo, docs/training.md)

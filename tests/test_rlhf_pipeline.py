@@ -7,6 +7,7 @@ import sqlite3
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
 from navidiff import keys
@@ -46,6 +47,10 @@ def test_pipeline_pretrains_then_fine_tunes_on_labels_and_resumes(tmp_path, monk
     assert ckpt["iteration"] == 8 and len(ckpt["buffer"]) == 8 * 40 and ckpt["feedback"]["rounds"] == 1
     result = run_training(_cfg(f"run_dir={run}", "train.max_iterations=null"))  # the same command, resumed
     assert result["finished"] and result["frames"] == 800 and result["resumed_from"] == 8
+    habit = json.loads((run / "pretrain" / "side_habit.json").read_text())  # read once, before the first RLHF step
+    share = habit["side_compliance"]
+    assert habit["canonical_side"] == (-1 if share is not None and share < 0.5 else 1)
+    assert OmegaConf.load(run / "config.yaml").model.actor.canonical_side == habit["canonical_side"]
     rows = CSVWriter(run / "train.csv").rows()
     assert [int(r["iteration"]) for r in rows] == list(range(1, 21))
     labelled = [(int(r["iteration"]), int(float(r["rlhf_labels"]))) for r in rows if r.get("rlhf_labels")]

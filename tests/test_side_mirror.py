@@ -136,3 +136,52 @@ def test_export_core_and_its_program_give_the_mirrored_actors_actions(experiment
     left = td[keys.PREFERENCE][:, 1] < 0
     assert (plain[left] - eager[left]).abs().max() > 1e-3
     torch.testing.assert_close(plain[~left], eager[~left], atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("experiment", ["navidiff", "navistar"])
+def test_canonical_side_minus_one_serves_each_request_as_the_other(experiment: str) -> None:
+    """``canonical_side`` -1 (navidiff.train.habit swaps to it): the same weights act on a side +1 request as the
+    default mirror on side -1, and the other way round; side 0 is unchanged; action and log-prob alike. The
+    exported core and the shared-encoder critic follow it."""
+    from navidiff.models.factory import make_critic
+
+    _, env, actor, _ = _setup(experiment, "algo=ppo", "model.actor.side_mirror=true")
+    _, _, swapped, _ = _setup(experiment, "algo=ppo", "model.actor.side_mirror=true", "model.actor.canonical_side=-1")
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    swapped.load_state_dict(actor.state_dict())  # the option adds no weights
+    td = _frame(env, actor)
+    td[keys.PREFERENCE][:, 1] = torch.tensor([-1.0, 0.0, 1.0, -1.0, 1.0, -1.0])
+    other = td.clone()
+    other[keys.PREFERENCE][:, 1] = -td[keys.PREFERENCE][:, 1]
+    a, b = _act(actor, other.clone())[keys.ACTION], _act(swapped, td.clone())[keys.ACTION]
+    torch.testing.assert_close(b, a, atol=1e-6, rtol=0)
+    same = _act(actor, td.clone())[keys.ACTION]
+    sided = td[keys.PREFERENCE][:, 1] != 0
+    assert (same[sided] - b[sided]).abs().max() > 1e-3  # the swap changes the sided rows ...
+    torch.testing.assert_close(same[~sided], b[~sided], atol=1e-6, rtol=0)  # ... and only those
+    action = torch.rand(6, 2) * 2 - 1
+    with torch.no_grad():
+        torch.testing.assert_close(swapped.get_dist(td.clone()).log_prob(action),
+                                   actor.get_dist(other.clone()).log_prob(action), atol=1e-5, rtol=1e-5)
+    inputs = tuple(td[hist_key(k)] for k in (keys.ROBOT_RC, keys.AGENTS_RC, keys.AGENT_MASK, keys.AGENT_IS_STATIC))
+    with torch.no_grad():
+        core = PolicyCore(swapped, inputs[0].shape[1])(*inputs, td[keys.PREFERENCE])
+    torch.testing.assert_close(core, b, atol=1e-5, rtol=0)
+    cfg = _setup(experiment, "algo=ppo", "model.actor.side_mirror=true", "model.critic.share_encoder=true")[0]
+    critic = make_critic(cfg.model, env, swapped)
+    assert critic[0].side() == -1.0
+    swapped.module[0].canonical_side = 1.0  # a live swap reaches the critic too
+    assert critic[0].side() == 1.0
+
+
+def test_canonical_side_is_checked() -> None:
+    with pytest.raises(ValueError, match=r"actor.canonical_side=2: must be 1 .* or -1"):
+        _setup("navistar", "model.actor.side_mirror=true", "model.actor.canonical_side=2")
+    with pytest.raises(ValueError, match="actor.canonical_side=-1 needs actor.side_mirror=true"):
+        _setup("navistar", "model.actor.side_mirror=false", "model.actor.canonical_side=-1")
+    pref = torch.tensor([[0.3, -1.0, 1.0], [0.3, 0.0, 1.0], [0.3, 1.0, 0.6]])
+    assert mirror_sign(pref, -1.0).tolist() == [1.0, 1.0, -1.0]
+    canon = reflect_inputs({keys.PREFERENCE: pref}, mirror_sign(pref, -1.0), -1.0)[keys.PREFERENCE]
+    assert canon[:, 1].tolist() == [1.0, 0.0, 1.0]  # every request read as +1

@@ -20,6 +20,8 @@ for s in ${SEEDS:-0 1 2}; do
     out=$base/$stage
     [ -f $out/metrics.json ] && continue
     if [ $stage = ppo ]; then ck=$pre/policy.pt; else ck=$run/$rl; fi
+    # the PPO stage as the RLHF stage started it: with its canonical side swapped when the pipeline's habit step swapped it
+    [ $stage = ppo ] && [ -f $pre/policy_habit.pt ] && ck=$pre/policy_habit.pt
     ${PY:-.venv/bin/python} recipes/evaluate.py experiment=navidiff checkpoint=$ck seed=$s eval.test_preference=null \
       eval.speed_cap=deploy 'eval.humans=[10]' eval.render_episodes=[] threads=1 hydra.run.dir=$out
   done

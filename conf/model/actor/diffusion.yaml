@@ -20,4 +20,5 @@ eps_loss_coeff: 1.0  # weight of the auxiliary epsilon-MSE loss on the collected
 default_interaction_type: deterministic  # outside set_exploration_type: deterministic (medoid) or random
 init_reads_cond: false  # true: the LED initializer (mu, log-variance, C) reads I_C as well as robot_feat (the denoiser always does); true in experiment=navidiff (measured on Table P: docs/models.md)
 side_mirror: false  # true: side -1 requests are run in the reflected frame (y -> -y) where they read as +1, and the action reflected back, so that one passing habit serves both sides (navidiff.models.mirror; docs/models.md § Side mirror)
+canonical_side: 1  # with side_mirror: 1 runs side -1 requests reflected, -1 side +1 requests (the networks read every request as +1 either way); the pipeline sets -1 after a PPO stage whose habit passes on the other side (side_habit_episodes, docs/models.md § Side mirror)
 pref_norm: false  # true: I_C carries the preference as (p - [0.4 m, 0, 0.8]) / [0.2 m, 1, 0.2] (Table P's grid spans [-1, 1] on each column) instead of raw; the PH layer and the rewards read it raw either way (navidiff.models.condition)

@@ -10,3 +10,4 @@ max_scale: null  # ceiling of the pre-tanh std, scale = min + (max - min) sigmoi
 loc_bound: 3.0  # |pre-tanh loc| <= loc_bound (tanh(3) = 0.995): keeps draws away from tanh saturation
 default_interaction_type: deterministic  # outside set_exploration_type: deterministic (= mode, squashed median) or random
 side_mirror: false  # true: side -1 requests are run in the reflected frame (y -> -y) where they read as +1, and the action reflected back, so that one passing habit serves both sides (navidiff.models.mirror; docs/models.md § Side mirror)
+canonical_side: 1  # with side_mirror: 1 runs side -1 requests reflected, -1 side +1 requests (the networks read every request as +1 either way); the pipeline sets -1 after a PPO stage whose habit passes on the other side (side_habit_episodes, docs/models.md § Side mirror)

@@ -78,6 +78,7 @@ class PolicyCore(nn.Module):
         super().__init__()
         seq, dist = actor.module[0], actor.module[-1]
         self.mirror = isinstance(seq, SideMirror)  # side -1 rows run reflected (navidiff.models.mirror)
+        self.canonical_side = seq.side() if self.mirror else 1.0  # -1: side +1 rows run reflected instead
         if self.mirror:
             seq = seq.module
         self.stages = nn.ModuleList(m.module for m in _leaves(seq))
@@ -106,9 +107,9 @@ class PolicyCore(nn.Module):
             values[k] = w[:, -1]
             if self.history > 0:
                 values[hist_key(k)] = w
-        sign = mirror_sign(preference) if self.mirror else None
+        sign = mirror_sign(preference, self.canonical_side) if self.mirror else None
         if sign is not None:  # the SideMirror's canonical frame: side -1 rows reflected, the request read as +1
-            values = reflect_inputs(values, sign)
+            values = reflect_inputs(values, sign, self.canonical_side)
         for stage, (in_keys, out_keys) in zip(self.stages, self._keys):
             out = stage(*(values[k] for k in in_keys))
             out = out if isinstance(out, tuple) else (out,)

@@ -30,7 +30,7 @@ from navidiff.models.heads import ACTIVATIONS, BoxTanhNormal, ConcatMLP, Gaussia
 from navidiff.models.port_hamiltonian import PortHamiltonianLayer
 from navidiff.models.condition import PREFERENCE_DIM, ConditionEncoder
 from navidiff.models.diffusion import LeapfrogHead
-from navidiff.models.mirror import SideMirror, reflect_action
+from navidiff.models.mirror import SideMirror, check_canonical_side, reflect_action
 from navidiff.models.mixture import UniformTanhMixture
 from navidiff.models.stages import AnchoredGaussianHead, LeapfrogStage, PortHamiltonianStage, ScaleHead
 
@@ -164,6 +164,7 @@ def make_gaussian_actor(
     default_interaction_type: str = "deterministic",
     ph: TensorDictModule | None = None,
     side_mirror: bool = False,
+    canonical_side: int = 1,
 ) -> ProbabilisticActor:
     """TanhNormal policy in the action box (``model/actor=gaussian``).
 
@@ -181,7 +182,8 @@ def make_gaussian_actor(
             collectors set ``random``).
         ph: the port-Hamiltonian stage (`make_port_hamiltonian`) or None; with it the chain is
             encoder -> PH -> `AnchoredGaussianHead` (``robot_feat``, ``ph_action`` -> ``loc``, ``scale``).
-        side_mirror: the stages run in the frame where a side -1 request reads as +1 (`SideMirror`).
+        side_mirror: the stages run in the frame where a side -1 request reads as +1 (`SideMirror`);
+            ``canonical_side`` -1: where a side +1 request reads as +1 instead.
     """
     interaction = _interaction(default_interaction_type)
     if activation not in ACTIVATIONS:
@@ -196,7 +198,7 @@ def make_gaussian_actor(
         head = AnchoredGaussianHead(low, high, *head_args)
         stages = [enc, ph, TensorDictModule(head, in_keys=[keys.ROBOT_FEAT, keys.PH_ACTION], out_keys=[keys.LOC, keys.SCALE])]
     return ProbabilisticActor(
-        _side_frame(TensorDictSequential(*stages), side_mirror),
+        _side_frame(TensorDictSequential(*stages), side_mirror, canonical_side),
         in_keys=[keys.LOC, keys.SCALE],
         out_keys=[keys.ACTION],
         spec=Bounded(low=low, high=high, shape=low.shape, dtype=low.dtype, device=low.device),
@@ -216,11 +218,15 @@ def _encoder_stage(encoder: nn.Module, obs: list[NestedKey], agents: bool) -> Te
     return TensorDictModule(RobotFeatures(encoder), in_keys=obs, out_keys=[keys.ROBOT_FEAT])
 
 
-def _side_frame(stages: TensorDictSequential, side_mirror: bool) -> TensorDictModuleBase:
-    """``stages``, wrapped in `SideMirror` when ``side_mirror`` (checked: true or false)."""
+def _side_frame(stages: TensorDictSequential, side_mirror: bool, canonical_side: int = 1) -> TensorDictModuleBase:
+    """``stages``, wrapped in `SideMirror` (its ``canonical_side``) when ``side_mirror`` (checked: true or false)."""
     if not isinstance(side_mirror, bool):
         raise ValueError(f"actor.side_mirror={side_mirror!r}: must be true or false")
-    return SideMirror(stages) if side_mirror else stages
+    side = check_canonical_side(canonical_side)
+    if side != 1.0 and not side_mirror:
+        raise ValueError(f"actor.canonical_side={canonical_side!r} needs actor.side_mirror=true (without the mirror "
+                         "no request is reflected)")
+    return SideMirror(stages, side) if side_mirror else stages
 
 
 def _interaction(value: str) -> InteractionType:
@@ -255,6 +261,7 @@ def make_diffusion_actor(
     init_reads_cond: bool = False,
     side_mirror: bool = False,
     pref_norm: bool = False,
+    canonical_side: int = 1,
 ) -> ProbabilisticActor:
     """Leapfrog diffusion actor (``model/actor=diffusion``; NaviSTAR+Diff, and NaviDIFF with ``ph``).
 
@@ -264,7 +271,8 @@ def make_diffusion_actor(
     `UniformTanhMixture` over the K candidates in the action box -> ``action``, ``action_log_prob``.
     The deterministic action is the medoid candidate. ``init_reads_cond``: the LED initializer
     (mu, log-variance, C) reads I_C as well as ``robot_feat`` (the denoiser always does). ``side_mirror``: the
-    stages run in the frame where a side -1 request reads as +1 (`SideMirror`). ``pref_norm``: I_C carries the
+    stages run in the frame where a side -1 request reads as +1 (`SideMirror`; ``canonical_side`` -1: a side +1
+    request). ``pref_norm``: I_C carries the
     preference centred and scaled (`ConditionEncoder`'s ``normalize``).
     """
     interaction = _interaction(default_interaction_type)
@@ -284,7 +292,7 @@ def make_diffusion_actor(
                              in_keys=[keys.ROBOT_FEAT], out_keys=[keys.SCALE])
     stages = [enc, cond] + ([ph] if ph is not None else []) + [led, scale]
     return ProbabilisticActor(
-        _side_frame(TensorDictSequential(*stages), side_mirror),
+        _side_frame(TensorDictSequential(*stages), side_mirror, canonical_side),
         in_keys={"loc": keys.CAND_ACTIONS, "scale": keys.SCALE},
         out_keys=[keys.ACTION],
         spec=Bounded(low=low, high=high, shape=low.shape, dtype=low.dtype, device=low.device),
@@ -481,15 +489,16 @@ def make_critic(model_cfg: DictConfig, env: Any, actor: nn.Module | None = None)
     else:
         encoder = make_encoder(model_cfg.encoder, **sizes)
     critic = build(model_cfg.critic, encoder=encoder, history=sizes["history"])
-    if value_head(critic) is not None and any(isinstance(m, SideMirror) for m in actor.modules()):
-        critic = _canonical_critic(critic)
+    mirror = None if actor is None else next((m for m in actor.modules() if isinstance(m, SideMirror)), None)
+    if value_head(critic) is not None and mirror is not None:
+        critic = _canonical_critic(critic, mirror)
     return _place(critic, env, sizes["history"])
 
 
-def _canonical_critic(chain: TensorDictSequential) -> TensorDictSequential:
+def _canonical_critic(chain: TensorDictSequential, mirror: SideMirror) -> TensorDictSequential:
     """A shared-encoder critic of a side-mirrored actor: its encoder stage runs in the actor's canonical frame
-    (`SideMirror`), so V(s) from the robot_feat the actor wrote and V(s') from the chain (``write_values``'
-    episode ends and rollout ends) read the same features."""
-    out = TensorDictSequential(SideMirror(chain[0]), chain[1])
+    (a `SideMirror` following ``mirror``'s canonical side), so V(s) from the robot_feat the actor wrote and V(s')
+    from the chain (``write_values``' episode ends and rollout ends) read the same features."""
+    out = TensorDictSequential(SideMirror(chain[0]).follow(mirror), chain[1])
     out.__dict__[SHARED_CRITIC] = True
     return out

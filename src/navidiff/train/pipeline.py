@@ -10,8 +10,9 @@
 
 When the config has a ``pretrain`` node (an ``algo/ppo`` config, e.g. ``experiment=navidiff``), SAC /
 RLHF (either) first run that PPO stage in ``<run_dir>/pretrain`` (its own checkpoint, resume and test
-evaluation: the "before" row) and then fine-tune from its ``checkpoint.pt`` (``algo.init_from``).
-Each stage resumes on its own, so the same command continues a killed pipeline where it stopped.
+evaluation: the "before" row) and then fine-tune from its ``checkpoint.pt`` (``algo.init_from``); with
+``side_habit_episodes`` > 0 and a side-mirrored actor, with the canonical side its passing habit serves
+(`navidiff.train.habit`). Each stage resumes on its own, so the same command continues a killed pipeline where it stopped.
 """
 from __future__ import annotations
 
@@ -19,6 +20,8 @@ from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf, open_dict
+
+from navidiff.train.habit import apply_side_habit, check_side_habit
 
 __all__ = ["ALGORITHMS", "pretrain_config", "run_training"]
 
@@ -89,6 +92,7 @@ def run_training(cfg: DictConfig) -> dict[str, Any]:
         from navidiff.train.rlhf import check_rlhf
 
         check_rlhf(cfg.algo)
+    check_side_habit(cfg)
     stages: list[dict[str, Any]] = []
     if cfg.get("pretrain"):
         from navidiff.train.on_policy import run_ppo
@@ -103,6 +107,7 @@ def run_training(cfg: DictConfig) -> dict[str, Any]:
         cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
         with open_dict(cfg):
             cfg.algo.init_from = str(Path(first["run_dir"]) / "checkpoint.pt")
+        cfg = apply_side_habit(cfg, Path(first["run_dir"]))  # a mirrored actor's habit side (navidiff.train.habit)
     if name == "sac":
         from navidiff.train.off_policy import run_sac
 
