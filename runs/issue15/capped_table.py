@@ -4,6 +4,7 @@ compliance on the per-episode drawn preferences; "better" / "worse": 95 % interv
 
     python runs/issue15/capped_table.py > runs/issue15/capped_table.md
     python runs/issue15/capped_table.py nd_mirror_side2 > runs/issue15/capped_table_nd_mirror_side2.md   # NAME=... eval_capped.sh
+    python runs/issue15/capped_table.py nd_side2_cc nd_side2_h nd_side2_cc   # one run name per seed (0, 1, 2)
 """
 import json
 import sys
@@ -18,8 +19,11 @@ METRICS = [("success_rate", "+"), ("social_score", "+"), ("preference_cost", "-"
 
 print("| seed | stage | tested | SR10 (test pref) | " + " | ".join(f"{k} (drawn prefs)" for k, _ in METRICS) + " |")
 print("|---" * (4 + len(METRICS)) + "|")
-NAME = sys.argv[1] if len(sys.argv) > 1 else "navidiff"
+NAMES = sys.argv[1:] or ["navidiff"]
+if len(NAMES) not in (1, len(PPO)):
+    sys.exit(f"give one run name or one per seed ({len(PPO)}), got {NAMES}")
 for s, ppo in enumerate(PPO):
+    NAME = NAMES[s % len(NAMES)]
     rlhf = Path(f"outputs/issue14/capped/{NAME}/seed{s}")
     ppo = ppo if NAME == "navidiff" else rlhf / "pretrain"
     pref = Path("outputs/issue15/capped_pref") / ("" if NAME == "navidiff" else NAME) / f"seed{s}"
