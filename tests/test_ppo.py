@@ -113,10 +113,40 @@ def test_batch_advantage_normalisation(setup) -> None:
 
 @pytest.mark.parametrize(("field", "value"), [("loss_critic_type", "huber"), ("clip_epsilon", 1.5),
                                               ("minibatches", 0), ("entropy_coeff", -0.1), ("lr", 0.0),
-                                              ("name", "sac")])
+                                              ("name", "sac"), ("target_kl", 0.0), ("target_kl", "tight")])
 def test_bad_algo_values_fail_with_field_and_value(field: str, value: object) -> None:
     algo = _compose(TINY).algo
     with open_dict(algo):
         algo[field] = value
     with pytest.raises(ValueError, match=f"algo.{field}="):
         check_algo(algo)
+
+
+def test_target_kl_stops_an_iterations_updates_past_its_bound() -> None:
+    """``algo.target_kl``: the updates stop at the first minibatch whose approximate KL to the collecting policy
+    exceeds 1.5 x target_kl (never before the first update); null makes every epoch x minibatch update; a bound
+    no step reaches changes nothing."""
+    from navidiff.train.on_policy import make_optimizer, update
+
+    cfg = _compose([*TINY, "algo.epochs=4", "algo.minibatches=4", "algo.lr=0.05"])  # large steps: the KL grows fast
+    torch.manual_seed(0)
+    env = make_train_env(cfg)
+    actor, critic = make_models(cfg, env)
+    loss, gae = make_ppo_loss(cfg.algo, actor, critic)
+    collector = make_collector(env, actor, cfg.algo, frames_per_batch(cfg.algo))
+    batch = next(iter(collector))
+    collector.shutdown()
+    start = {k: v.clone() for k, v in loss.state_dict().items()}
+    runs = {}
+    for target in (None, 1e-6, 1e6):
+        loss.load_state_dict(start)
+        algo = cfg.algo.copy()
+        with open_dict(algo):
+            algo.target_kl = target
+        runs[target] = update(batch.clone(), loss, gae, make_optimizer(algo, loss), algo, torch.Generator().manual_seed(1))
+        runs[target]["weights"] = [p.detach().clone() for p in loss.parameters()]
+    assert runs[None]["updates"] == 16 and runs[1e6]["updates"] == 16
+    assert runs[1e-6]["updates"] == 1  # the second minibatch already reads a KL above 1.5e-6
+    for a, b in zip(runs[None]["weights"], runs[1e6]["weights"]):
+        torch.testing.assert_close(a, b)
+    assert any(not torch.equal(a, b) for a, b in zip(runs[None]["weights"], runs[1e-6]["weights"]))

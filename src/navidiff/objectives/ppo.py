@@ -76,6 +76,10 @@ def check_algo(algo_cfg: DictConfig | Mapping[str, Any]) -> None:
     for field in ("lr", "adam_eps", "max_grad_norm"):
         if not float(a[field]) > 0.0:
             _fail(field, a[field], "must be > 0")
+    kl = a.get("target_kl")
+    if kl is not None and (isinstance(kl, bool) or not isinstance(kl, (int, float)) or not kl > 0):
+        _fail("target_kl", kl, "must be null (no early stop) or a number > 0 (an iteration's updates stop at a "
+              "minibatch whose approximate KL exceeds 1.5 x target_kl)")
     train_reward = a.get("train_reward", "env")
     if train_reward not in TRAIN_REWARDS:
         _fail("train_reward", train_reward, f"allowed: {', '.join(TRAIN_REWARDS)} (the env reward, or the teachers' "

@@ -84,6 +84,11 @@ def update(batch: TensorDictBase, loss: Any, gae: Any, optim: torch.optim.Optimi
     to each minibatch's loss as ``loss_eps``. ``frozen`` (parameters, e.g. the actor's): a critic-only
     step, only ``loss_critic`` is minimised and those parameters keep their values (an encoder the
     critic shares with the actor included: only the critic's own layers move).
+
+    ``algo.target_kl`` (null: off): the iteration's remaining updates are skipped at the first minibatch whose
+    approximate KL to the collecting policy exceeds ``1.5 x target_kl`` (Stable-Baselines3's early stop), so that
+    one iteration cannot move the policy far (a fine-tuning stage's fresh Adam did: KL 6 in its first iteration).
+    The diagnostics are means over the updates made; ``updates`` counts them.
     """
     frozen_ids = {id(p) for p in frozen} if frozen is not None else set()
     with torch.no_grad():
@@ -95,11 +100,16 @@ def update(batch: TensorDictBase, loss: Any, gae: Any, optim: torch.optim.Optimi
     size = n // m  # NaviSTAR's BatchSampler(drop_last=True)
     params = [p for g in optim.param_groups for p in g["params"]]
     sums: dict[str, float] = {}
+    target_kl = algo.get("target_kl")
+    steps, stopped = 0, False
     for _ in range(int(algo.epochs)):
         perm = torch.randperm(n, generator=generator)
         for i in range(m):
             mb = flat[perm[i * size:(i + 1) * size]]
             out = loss(mb)
+            if target_kl is not None and steps > 0 and float(out["kl_approx"].detach()) > 1.5 * float(target_kl):
+                stopped = True
+                break
             if aux is not None:
                 out["loss_eps"] = aux(mb)
             total = out["loss_critic"] if frozen_ids else sum(v for k, v in out.items() if k.startswith("loss_"))
@@ -114,8 +124,10 @@ def update(batch: TensorDictBase, loss: Any, gae: Any, optim: torch.optim.Optimi
             stats["loss"], stats["grad_norm"] = float(total.detach()), float(grad)
             for k, v in stats.items():
                 sums[k] = sums.get(k, 0.0) + v
-    steps = int(algo.epochs) * m
-    return {k: v / steps for k, v in sums.items()}
+            steps += 1
+        if stopped:
+            break
+    return {**{k: v / steps for k, v in sums.items()}, "updates": float(steps)}
 
 
 def run_ppo(cfg: DictConfig, feedback: Any = None) -> dict[str, Any]:
