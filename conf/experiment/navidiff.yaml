@@ -28,7 +28,7 @@ pretrain:  # PPO pre-training budget (as experiment=navistar)
   train_reward_weights:  # this stage only; the RLHF teachers keep preference_reward's weights
     w_dist: 0.0  # no distance term here: the RLHF stage's learned reward adds it (with it, dist_side5, success fell to 89.8-99.2 % and the side habit formed on 1 seed of 3)
     w_speed: 0.0  # no speed term: speed_cap deploy caps the command
-    w_side: 2.0  # per close human ahead on the wrong side (times dt): 3 seeds, requested side 74-93 % on seeds 0 and 1, 31-46 % on seed 2 (docs/metrics.md § Side mirror with a side reward)
+    w_side: 2.0  # per close human ahead on the wrong side (times dt): 3 seeds (2026-12-22, nd_side2_cc), requested side 80-95 % on seeds 0 and 2, 40-43 % on seed 1, whose habit the side-habit step then swaps (docs/metrics.md § Side mirror with a side reward)
 model:  # I_C into every network that judges it (measured on Table P, seed 0: docs/models.md)
   actor:  # conf/model/actor/diffusion.yaml
     init_reads_cond: true  # the LED initializer reads I_C too
