@@ -9,7 +9,7 @@ defaults:  # PPO's fields first, then the feedback fields
   - _self_  # the fields below override / extend them
 name: rlhf_ppo  # algorithm name: recipes/train.py dispatches on it
 init_from: null  # checkpoint the actor and critic start from (the pipeline sets it to its PPO stage's checkpoint)
-target_kl: 0.05  # the fine-tuning stage's early stop (conf/algo/ppo.yaml): its fresh Adam moved the side-mirrored PPO policy by KL 6.0 / 1.6 in the first iteration on seeds 0 / 2 (2026-12-22: success 0.42 six iterations later, seed 0 then kept its PPO policy); the PPO stage's iterations run at KL 0.005-0.05
+target_kl: 0.05  # the fine-tuning stage's early stop (conf/algo/ppo.yaml): without it the fresh Adam moved the side-mirrored PPO policy by KL 6.0 / 1.6 in the first iteration on seeds 0 / 2 (2026-12-22); with it no iteration passed 0.035 and seed 1 ended at preference cost 0.104 (0.138 without); seeds 0 and 2 kept their PPO policies either way (docs/metrics.md § Side mirror with a side reward); the PPO stage's iterations run at KL 0.005-0.05
 init_optimizer: false  # true: Adam's moments and step counts from init_from's checkpoint too (lr and eps this stage's); false: a fresh Adam, whose first steps move every weight by about lr
 num_envs: 64  # as the PPO stage of experiment=navidiff
 rollout_steps: 25  # 1600 frames per iteration, as the PPO stage
