@@ -32,8 +32,10 @@ for s, ppo in enumerate(PPO):
         test = json.loads((run / "metrics.json").read_text())
         f = pref / stage / "metrics.json"
         rows[stage] = (test, json.loads(f.read_text())["settings"]["10"] if f.exists() else {})
+    swapped = (Path(ppo) / "policy_habit.pt").exists()  # eval_capped.sh evaluated the swapped PPO policy
     for stage in ("ppo", "rlhf"):
         test, drawn = rows[stage]
+        tested = "policy_habit.pt (swapped side; SR10: policy.pt)" if stage == "ppo" and swapped else test.get("tested", "policy.pt")
         marks = [mark(drawn, rows["ppo"][1], k, sign) if stage == "rlhf" else "" for k, sign in METRICS]
-        print(f"| {s} | {stage} | {test.get('tested', 'policy.pt')} | {test['settings']['10']['success_rate']:.3f} | "
+        print(f"| {s} | {stage} | {tested} | {test['settings']['10']['success_rate']:.3f} | "
               + " | ".join(f"{cell(drawn, k)} {m}".strip() for (k, _), m in zip(METRICS, marks)) + " |")
