@@ -10,8 +10,9 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from navidiff.eval.evaluate import load_policy
+from navidiff.models.mirror import find_mirror
 from navidiff.train import habit
-from navidiff.train.habit import HABIT_FILE, apply_side_habit, find_mirror, measure_side_habit
+from navidiff.train.habit import HABIT_FILE, apply_side_habit, measure_side_habit
 
 from conftest import REPO_ROOT
 

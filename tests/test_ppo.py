@@ -22,10 +22,8 @@ def _compose(overrides: list[str]) -> DictConfig:
         return compose(config_name="config", overrides=overrides)
 
 
-@pytest.fixture(scope="module")
-def setup():
-    """Tiny env + real mlp actor/critic + loss, one collected batch with GAE and batch normalisation."""
-    cfg = _compose(TINY)
+def _collect(cfg: DictConfig):
+    """Real mlp actor / critic / loss on ``cfg``'s tiny env (seed 0) and one collected batch."""
     torch.manual_seed(0)
     env = make_train_env(cfg)
     actor, critic = make_models(cfg, env)
@@ -33,6 +31,14 @@ def setup():
     collector = make_collector(env, actor, cfg.algo, frames_per_batch(cfg.algo))
     batch = next(iter(collector))
     collector.shutdown()
+    return actor, critic, loss, gae, batch
+
+
+@pytest.fixture(scope="module")
+def setup():
+    """Tiny env + real mlp actor/critic + loss, one collected batch with GAE and batch normalisation."""
+    cfg = _compose(TINY)
+    actor, critic, loss, gae, batch = _collect(cfg)
     with torch.no_grad():
         gae(batch)
     flat = batch.reshape(-1)
@@ -129,13 +135,7 @@ def test_target_kl_stops_an_iterations_updates_past_its_bound() -> None:
     from navidiff.train.on_policy import make_optimizer, update
 
     cfg = _compose([*TINY, "algo.epochs=4", "algo.minibatches=4", "algo.lr=0.05"])  # large steps: the KL grows fast
-    torch.manual_seed(0)
-    env = make_train_env(cfg)
-    actor, critic = make_models(cfg, env)
-    loss, gae = make_ppo_loss(cfg.algo, actor, critic)
-    collector = make_collector(env, actor, cfg.algo, frames_per_batch(cfg.algo))
-    batch = next(iter(collector))
-    collector.shutdown()
+    _, _, loss, gae, batch = _collect(cfg)
     start = {k: v.clone() for k, v in loss.state_dict().items()}
     runs = {}
     for target in (None, 1e-6, 1e6):

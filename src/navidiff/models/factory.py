@@ -30,7 +30,7 @@ from navidiff.models.heads import ACTIVATIONS, BoxTanhNormal, ConcatMLP, Gaussia
 from navidiff.models.port_hamiltonian import PortHamiltonianLayer
 from navidiff.models.condition import PREFERENCE_DIM, ConditionEncoder
 from navidiff.models.diffusion import LeapfrogHead
-from navidiff.models.mirror import SideMirror, check_canonical_side, reflect_action
+from navidiff.models.mirror import SideMirror, check_canonical_side, find_mirror, reflect_action
 from navidiff.models.mixture import UniformTanhMixture
 from navidiff.models.stages import AnchoredGaussianHead, LeapfrogStage, PortHamiltonianStage, ScaleHead
 
@@ -318,7 +318,7 @@ def make_eps_aux_loss(actor: nn.Module) -> Any:
     feats = [m for m in actor.modules() if isinstance(m, TensorDictModule) and not isinstance(m, TensorDictSequential)
              and wanted & set(m.out_keys)]
     features = TensorDictSequential(*feats)
-    mirror = next((m for m in actor.modules() if isinstance(m, SideMirror)), None)
+    mirror = find_mirror(actor)
 
     def aux(td: Any) -> torch.Tensor:
         action = td.get(keys.ACTION)
@@ -489,7 +489,7 @@ def make_critic(model_cfg: DictConfig, env: Any, actor: nn.Module | None = None)
     else:
         encoder = make_encoder(model_cfg.encoder, **sizes)
     critic = build(model_cfg.critic, encoder=encoder, history=sizes["history"])
-    mirror = None if actor is None else next((m for m in actor.modules() if isinstance(m, SideMirror)), None)
+    mirror = None if actor is None else find_mirror(actor)
     if value_head(critic) is not None and mirror is not None:
         critic = _canonical_critic(critic, mirror)
     return _place(critic, env, sizes["history"])

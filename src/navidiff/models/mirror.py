@@ -31,8 +31,8 @@ from torch import Tensor
 from navidiff import keys
 from navidiff.envs.transforms import hist_key
 
-__all__ = ["MIRRORED_INPUTS", "MIRRORED_OUTPUTS", "SideMirror", "check_canonical_side", "mirror_sign", "reflect",
-           "reflect_action", "reflect_inputs"]
+__all__ = ["MIRRORED_INPUTS", "MIRRORED_OUTPUTS", "SideMirror", "check_canonical_side", "find_mirror", "mirror_sign",
+           "reflect", "reflect_action", "reflect_inputs"]
 
 SIDE_COLUMN = 1  # PREFERENCE (B, 3) = [social_distance, passing_side, speed_fraction]
 # columns whose sign flips under y -> -y in the robot-centric frame (navidiff.envs.transforms.robot_centric)
@@ -132,3 +132,8 @@ class SideMirror(TensorDictModuleBase):
             value = out.get(key)
             tensordict.set(key, reflect_action(value, sign) if key in MIRRORED_OUTPUTS else value)
         return tensordict
+
+
+def find_mirror(module: torch.nn.Module) -> SideMirror | None:
+    """The `SideMirror` inside ``module`` (an actor or a DeployPolicy), or None."""
+    return next((m for m in module.modules() if isinstance(m, SideMirror)), None)

@@ -24,9 +24,9 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from navidiff.models.mirror import SideMirror
+from navidiff.models.mirror import find_mirror
 
-__all__ = ["HABIT_FILE", "apply_side_habit", "check_side_habit", "find_mirror", "measure_side_habit"]
+__all__ = ["HABIT_FILE", "apply_side_habit", "check_side_habit", "measure_side_habit"]
 
 HABIT_FILE = "side_habit.json"
 HABIT_POLICY = "policy_habit.pt"
@@ -38,11 +38,6 @@ def check_side_habit(cfg: DictConfig) -> int:
     if isinstance(n, bool) or not isinstance(n, int) or n < 0:
         raise ValueError(f"side_habit_episodes={n!r}: must be an integer >= 0 (0: keep model.actor.canonical_side)")
     return n
-
-
-def find_mirror(module: Any) -> SideMirror | None:
-    """The `SideMirror` inside ``module`` (an actor or a DeployPolicy), or None."""
-    return next((m for m in module.modules() if isinstance(m, SideMirror)), None)
 
 
 def measure_side_habit(policy: Any, cfg: DictConfig, episodes: int) -> dict[str, Any]:
@@ -67,15 +62,17 @@ def apply_side_habit(cfg: DictConfig, pretrain_dir: Path) -> DictConfig:
     episodes = check_side_habit(cfg)
     if episodes == 0 or not cfg.model.actor.get("side_mirror", False):
         return cfg
-    from navidiff.eval.evaluate import load_policy, write_json
+    from navidiff.eval.evaluate import write_json
+    from navidiff.files import read_file
     from navidiff.train.checkpoint import atomic_save
 
     record = pretrain_dir / HABIT_FILE
     if record.exists():
         decision = json.loads(record.read_text())
     else:
-        policy = load_policy(pretrain_dir / "policy.pt")
-        mirror = find_mirror(policy)
+        saved = read_file(pretrain_dir / "policy.pt", "checkpoint")  # a run's policy.pt: {"policy", "config", ...}
+        policy = saved.get("policy") if isinstance(saved, dict) else None
+        mirror = find_mirror(policy) if isinstance(policy, torch.nn.Module) else None
         if mirror is None:
             raise ValueError(f"side_habit_episodes={episodes}: {pretrain_dir / 'policy.pt'} has no side mirror")
         decision = {"episodes": episodes, "humans": int(cfg.env.num_humans), "canonical_side_before": mirror.side(),
@@ -84,8 +81,7 @@ def apply_side_habit(cfg: DictConfig, pretrain_dir: Path) -> DictConfig:
         decision["canonical_side"] = -mirror.side() if share == share and share < 0.5 else mirror.side()
         if decision["canonical_side"] != mirror.side():  # the PPO stage's policy as the fine-tuning stage starts it
             mirror.canonical_side = float(decision["canonical_side"])
-            saved = torch.load(pretrain_dir / "policy.pt", weights_only=False)
-            atomic_save({**saved, "policy": policy}, pretrain_dir / HABIT_POLICY)
+            atomic_save(saved, pretrain_dir / HABIT_POLICY)  # saved holds the policy just swapped
         write_json(record, decision)
     print(f"[side habit] PPO stage: {decision['on_side']} of {decision['passes']} passes on the requested side "
           f"({decision['episodes']} episodes): canonical side {decision['canonical_side']:+.0f}", flush=True)
