@@ -74,10 +74,12 @@ def test_trained_return_of_each_reward(tmp_path) -> None:
     assert oracle.trained_return(TERMS) == pytest.approx(3.0 - dt * (10 * 0.5 + 1.0 + 2.0))
     residual = feedback()  # experiment=navidiff: residual, compliance, linear
     assert residual.trained_return(TERMS) == 3.0  # zero-started
+    assert residual.linear_weights().tolist() == [0.0, 0.0, 0.0] and oracle.linear_weights() is None
     with torch.no_grad():
         for member, w in zip(residual.model.ensemble.members, ([-1.0, -2.0, -3.0], [-3.0, -2.0, -1.0], [-2.0, -5.0, -2.0])):
             member[0].weight.copy_(torch.tensor([w]))
     assert residual.trained_return(TERMS) == pytest.approx(3.0 - 2.0 * 0.5 - 3.0 * 0.25 - 2.0 * 2.0)
+    assert residual.linear_weights().tolist() == pytest.approx([-2.0, -3.0, -2.0])  # the members' mean, logged per round
     for store in (oracle.store, residual.store):
         store.close()
 

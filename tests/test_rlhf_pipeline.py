@@ -59,6 +59,9 @@ def test_pipeline_pretrains_then_fine_tunes_on_labels_and_resumes(tmp_path, monk
     env_only = [float(r["rlhf_env_agreement"]) for r in rows if r.get("rlhf_env_agreement")]
     print("tiny pipeline oracle agreement per round:", agreement, "env reward alone:", env_only)
     assert len(agreement) == len(env_only) == 3 and agreement[-1] >= 0.87  # got 0.889 (the env reward alone: 0.864) with experiment=navidiff's side-mirrored actor; 0.925 / 0.93 before it
+    weights = [[float(r[f"rlhf_weight_{n}"]) for n in ("dist", "speed", "side")] for r in rows if r.get("rlhf_labels")]
+    print("tiny pipeline learned weights per round (dist, speed, side):", weights)
+    assert len(weights) == 3 and weights[-1][0] < -0.1 and weights[-1][2] < -0.1  # got -0.150 / -0.135: the oracle charges a gap shortfall and a wrong-side pass (5 epochs per round from 0, so small)
     teacher_right = [float(r["rlhf_teacher_accuracy"]) for r in rows if r.get("rlhf_teacher_accuracy")]
     assert teacher_right == [1.0, 1.0, 1.0]  # the oracle's stored labels all pick the oracle's segment
     with sqlite3.connect(run / "labels.sqlite") as db:

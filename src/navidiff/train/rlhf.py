@@ -182,6 +182,9 @@ class PreferenceFeedback:
                           "(needs >= 2), no reward model fitted; the replay buffer and new batches keep "
                           + ("the previous model's rewards" if self.trained else "the env reward"),
                           RuntimeWarning, stacklevel=2)
+        weights = self.linear_weights()
+        if weights is not None:  # what the fit learned, beside the teachers' -dt * (w_dist, w_speed, w_side)
+            stats.update({f"rlhf_weight_{name}": float(w) for name, w in zip(("dist", "speed", "side"), weights)})
         stats.update({"rlhf_round": self.rounds, "rlhf_labels": self.labels_total(), "rlhf_new_labels": new,
                       "rlhf_fitted": float(bool(stats)), **outcomes, "rlhf_teacher_accuracy": self.teacher_accuracy(),
                       **dict(zip(("rlhf_oracle_agreement", "rlhf_env_agreement"), self.agreements())),
@@ -252,13 +255,21 @@ class PreferenceFeedback:
             return env_return(terms)
         if self.baseline == "oracle":
             return true_return(terms, self.social)
-        if not (self.residual and self.model.config["net"] == "linear"):
+        w = self.linear_weights()
+        if w is None:
             raise ValueError("trained_return: needs learned_reward=residual with reward_net=linear (or env / oracle)")
+        return float(terms["env"] + w[0] * terms["dist"] + w[1] * terms["speed_rel"] + w[2] * terms["side"])
+
+    def linear_weights(self) -> torch.Tensor | None:
+        """(3,) float64: the ensemble-mean per-step reward of one unit of the gap shortfall (m), the speed
+        deviation and the wrong-side flag under the linear residual model (0 before a fit); None for any other
+        learned reward. The teachers' true reward has ``-dt * (w_dist, w_speed, w_side)``."""
+        if not (self.residual and self.model.config["net"] == "linear"):
+            return None
         layout = feature_layout(self.model.config["k"], True)["compliance"]
         unit = torch.zeros(3, self.model.config["feature_dim"], dtype=torch.float64)
         unit[:, layout] = torch.eye(3, dtype=torch.float64)
-        w = self.model.predict(unit).double()  # the ensemble-mean reward of one unit of each input
-        return float(terms["env"] + w[0] * terms["dist"] + w[1] * terms["speed_rel"] + w[2] * terms["side"])
+        return self.model.predict(unit).double()
 
     def _queries(self) -> tuple[Any, Any, str]:
         q = int(self.algo.queries_per_round)
