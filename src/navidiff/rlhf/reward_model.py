@@ -271,6 +271,15 @@ class RewardModel:
         return features_from_td(td, self.config["k"], self.config["use_heading"], action_key, action_frame, next_td,
                                 self.config.get("compliance", False))
 
+    def linear_weights(self) -> Tensor | None:
+        """(3,) float64: the ensemble-mean per-step reward of one unit of the gap shortfall (m), the speed
+        deviation and the wrong-side flag (``net="linear"``; 0 when zero-started and not fitted); None for the MLP."""
+        if self.config["net"] != "linear":
+            return None
+        unit = torch.zeros(3, self.config["feature_dim"], dtype=torch.float64)
+        unit[:, self._inputs] = torch.eye(3, dtype=torch.float64)
+        return self.predict(unit).double()
+
     def _check(self, feats: Tensor) -> Tensor:
         if feats.shape[-1] != self.config["feature_dim"]:
             raise ValueError(f"features have width {feats.shape[-1]}; the model expects {self.config['feature_dim']}")

@@ -39,7 +39,7 @@ from torchrl.data import ReplayBuffer
 from navidiff import keys
 from navidiff.rlhf.label_store import LabelStore
 from navidiff.rlhf.reward_model import (
-    NETS, SELECT_BY, RewardModel, RewardRelabel, feature_layout, keep_outcomes, relabel_buffer,
+    NETS, SELECT_BY, RewardModel, RewardRelabel, keep_outcomes, relabel_buffer,
 )
 from navidiff.rlhf.segments import ABSORBING, STATE_KEYS, episodes_from_rollout, sample_segments
 from navidiff.rlhf.teachers import make_teacher, social_reward
@@ -264,12 +264,7 @@ class PreferenceFeedback:
         """(3,) float64: the ensemble-mean per-step reward of one unit of the gap shortfall (m), the speed
         deviation and the wrong-side flag under the linear residual model (0 before a fit); None for any other
         learned reward. The teachers' true reward has ``-dt * (w_dist, w_speed, w_side)``."""
-        if not (self.residual and self.model.config["net"] == "linear"):
-            return None
-        layout = feature_layout(self.model.config["k"], True)["compliance"]
-        unit = torch.zeros(3, self.model.config["feature_dim"], dtype=torch.float64)
-        unit[:, layout] = torch.eye(3, dtype=torch.float64)
-        return self.model.predict(unit).double()
+        return self.model.linear_weights() if self.residual else None
 
     def _queries(self) -> tuple[Any, Any, str]:
         q = int(self.algo.queries_per_round)
