@@ -81,6 +81,7 @@ def test_outputs_carry_numbers_config_and_provenance(orca_run):
     m = json.loads((out / "metrics.json").read_text())
     assert m["social_score_version"] == "navidiff-ss-v1" and m["policy"] == "orca"
     assert m["config"]["env"]["num_humans"] == cfg.env.num_humans and m["git"]
+    assert m["cpu"] == torch.backends.cpu.get_cpu_capability() and m["cpu"] in ("DEFAULT", "AVX2", "AVX512", "SVE256", "ZVECTOR")
     assert set(m["settings"]) == {"2", "3"}
     for h, s in m["settings"].items():
         assert s["seed"] == TEST_SEED_BASE + int(h) and s["episodes"] == 12

@@ -52,6 +52,13 @@ def test_seed(humans: int) -> int:
     return TEST_SEED_BASE + int(humans)
 
 
+def provenance() -> dict[str, str]:
+    """What produced a report: ``{"git", "torch", "cpu"}`` (the CPU's vector capability torch dispatches to, e.g.
+    ``AVX2`` / ``AVX512``: the same seed and code train differently on CPUs whose kernels round differently,
+    docs/training.md § Seeds)."""
+    return {"git": git_revision(), "torch": torch.__version__, "cpu": torch.backends.cpu.get_cpu_capability()}
+
+
 def git_revision() -> str:
     """``git describe``-like revision of the repo (``-dirty`` when modified), or ``unknown``."""
     try:
@@ -237,8 +244,7 @@ def evaluate(
         "test_seed_base": TEST_SEED_BASE,
         "test_preference": test_pref,
         **({"tested": tested} if tested else {}),
-        "git": git_revision(),
-        "torch": torch.__version__,
+        **provenance(),
         "seconds": round(time.perf_counter() - t0, 3),
         "config": OmegaConf.to_container(cfg, resolve=True),
     }

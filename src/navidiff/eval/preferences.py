@@ -14,11 +14,10 @@ import time
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict.nn import TensorDictModule
 
-from navidiff.eval.evaluate import TEST_SEED_BASE, evaluate_setting, git_revision, with_preference, write_json
+from navidiff.eval.evaluate import TEST_SEED_BASE, evaluate_setting, provenance, with_preference, write_json
 from navidiff.eval.report import merge_seeds
 
 __all__ = ["PREFERENCE_MODES", "TABLE_P_COLUMNS", "evaluate_preferences", "grid_points", "merge_points",
@@ -95,7 +94,7 @@ def evaluate_preferences(
         rows.append({**point, "settings": settings})
     result = {
         "policy": policy_name, "humans": humans, "episodes_per_point": int(cfg.eval.episodes), "points": rows,
-        "test_seed_base": TEST_SEED_BASE, "git": git_revision(), "torch": torch.__version__,
+        "test_seed_base": TEST_SEED_BASE, **provenance(),
         "seconds": round(time.perf_counter() - t0, 3), "config": OmegaConf.to_container(cfg, resolve=True),
     }
     write_json(out / "preferences.json", result)
