@@ -173,7 +173,8 @@ class PreferenceFeedback:
                               f"{self.algo.human_wait_s} s (teacher=human); answer the queries on recipes/label.py "
                               f"--store {self.algo.label_store}", RuntimeWarning, stacklevel=2)
         stats = self._fit()
-        if stats:  # a model was fitted on this round's labels: the buffer (SAC's) gets its rewards
+        fitted = bool(stats)  # the fit's own stats, before the round's are added to them
+        if fitted:  # a model was fitted on this round's labels: the buffer (SAC's) gets its rewards
             if buffer is not None:
                 relabel_buffer(buffer, self.model, action_frame="executed", terminal=self.terminal,
                                residual=self.residual)
@@ -182,12 +183,11 @@ class PreferenceFeedback:
                           "(needs >= 2), no reward model fitted; the replay buffer and new batches keep "
                           + ("the previous model's rewards" if self.trained else "the env reward"),
                           RuntimeWarning, stacklevel=2)
-        fitted = float(bool(stats))
         weights = self.linear_weights()
         if weights is not None:  # the model's weights now, beside the teachers' -dt * (w_dist, w_speed, w_side)
             stats.update({f"rlhf_weight_{name}": float(w) for name, w in zip(("dist", "speed", "side"), weights)})
         stats.update({"rlhf_round": self.rounds, "rlhf_labels": self.labels_total(), "rlhf_new_labels": new,
-                      "rlhf_fitted": fitted, **outcomes, "rlhf_teacher_accuracy": self.teacher_accuracy(),
+                      "rlhf_fitted": float(fitted), **outcomes, "rlhf_teacher_accuracy": self.teacher_accuracy(),
                       **dict(zip(("rlhf_oracle_agreement", "rlhf_env_agreement"), self.agreements())),
                       "rlhf_seconds": time.perf_counter() - t0})
         return stats
