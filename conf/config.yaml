@@ -39,6 +39,7 @@ eval:  # the evaluation protocol (navidiff.eval.evaluate; design.md section 5)
   test_preference: [0.25, 0, 1.0]  # [social_distance m, passing_side, speed_fraction] of every test episode (the env default): every Table I row at the same preference, whatever it trained with; null: the env's own draw (its env.preference ranges)
   allow_config_mismatch: false  # checkpoint=...: a policy trained with another env.robot.kinematics, env.time_step, env.robot.v_pref, max_angular_speed, action_frame or history is refused (naming each field); true: warn and evaluate anyway
   speed_cap: null  # checkpoint=... of a DeployPolicy: null tests it as saved; none / deploy rebuilds it without / with the speed cap (speed_cap above; the report names it <name>_uncapped / <name>_capped where that differs from the saved policy), e.g. to test an uncapped run's policy.pt as a deploy-capped one
+  select: null  # checkpoint=... of a DeployPolicy: null tests it as saved; none / preference rebuilds it without / with the preference selection (the `select` node's other fields; the report names it <name>_noselect / <name>_select where that differs from the saved policy)
   preferences: default  # default: Table I only (at test_preference); grid: recipes/evaluate.py also runs every point of preference_grid on the same test scenes (Table P: preferences.json, table_p.md)
   preference_grid:  # Table P's points (navidiff.eval.preferences; docs/metrics.md § Preference compliance)
     humans: [10]  # human counts Table P is evaluated at
@@ -49,6 +50,16 @@ eval:  # the evaluation protocol (navidiff.eval.evaluate; design.md section 5)
 output_dir: outputs  # root folder of single runs; multiruns go under multirun/
 action_frame: robot  # learned holonomic policies command (vx, vy) with +x towards the goal, rotated to the world frame for the simulator | world
 speed_cap: none  # none | deploy: a learned robot's command is capped at the preference's speed_fraction * v_pref wherever the trained policy runs (validation, evaluation, navigate.py, Planner), training collects uncapped | train: in the training env too (navidiff.envs.speed_cap; at full speed the cap is the simulator's own v_pref clip); deploy in experiment=navidiff
+select:  # the deployed command chosen by the preference among the actor's proposals, wherever the trained policy runs deterministically (validation, evaluation, navigate.py, Planner, export); never in training's collection (navidiff.deploy.select; docs/models.md § Preference selection)
+  mode: none  # none: the actor's own deterministic action | preference: the proposal of least predicted preference cost; preference in experiment=navidiff
+  horizon: 3.0  # s, humans and robot extrapolated at constant velocity this far ahead
+  rotations: [-1.2, -0.9, -0.6, -0.3, 0.3, 0.6, 0.9, 1.2]  # rad, the actor's action turned by each (proposals beside the diffusion actor's candidates)
+  scales: [1.0]  # fractions of the action's speed, each crossed with every rotation (and the action itself)
+  side_radius: 1.5  # m, centre distance within which a predicted pass counts (the side_compliance metric's radius)
+  w_side: 1.0  # cost per predicted pass on the side opposite the requested one (only where a side is requested)
+  w_gap: 2.0  # cost per m of predicted surface gap short of the preferred social distance
+  w_collision: 10.0  # cost of a predicted contact (gap < 0)
+  w_deviation: 0.01  # cost per m/s of difference from the actor's own action (the actor's action wins ties)
 side_habit_episodes: 0  # a pipeline with a `pretrain` stage and a side-mirrored actor: validation episodes (side +1 asked) on which the PPO stage's passing habit is read before fine-tuning; under half of the passes on the requested side -> model.actor.canonical_side swapped for the fine-tuning stage (navidiff.train.habit); 0 = keep; experiment=navidiff: 200
 experiment_name: default  # names the training run folder and the policy in reports; experiment files set it
 run_dir: ${output_dir}/${experiment_name}/seed${seed}  # training run folder: fixed by the command (no clock), so a rerun resumes

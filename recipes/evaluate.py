@@ -41,7 +41,8 @@ def main(cfg: DictConfig) -> None:
         name = str((trained or {}).get("experiment_name") or Path(cfg.checkpoint).stem)
         for line in check_policy_config(trained, cfg, str(cfg.checkpoint)):  # raises unless allowed
             warnings.warn(f"eval.allow_config_mismatch=true: {line}", stacklevel=1)
-        policy, name = recap(policy, cfg.eval.get("speed_cap"), name, str(cfg.checkpoint))
+        policy, name = recap(policy, cfg.eval.get("speed_cap"), name, str(cfg.checkpoint), cfg.eval.get("select"),
+                             OmegaConf.to_container(cfg.select, resolve=True) if cfg.get("select") is not None else None)
     else:
         # the preference-reading variant of a robot is its own row in the reports, and so is the ORCA robot
         # with CrowdNav's margin (0) where the env's default gives it the humans' (NaviSTAR's 0.25 m)

@@ -55,7 +55,8 @@ def main(cfg: DictConfig) -> None:
         (policy, trained), name = load_policy_and_config(cfg.checkpoint), Path(cfg.checkpoint).stem
         for line in check_policy_config(trained, cfg, str(cfg.checkpoint)):  # raises unless allowed
             warnings.warn(f"eval.allow_config_mismatch=true: {line}", stacklevel=1)
-        policy, name = recap(policy, cfg.eval.get("speed_cap"), name, str(cfg.checkpoint))
+        policy, name = recap(policy, cfg.eval.get("speed_cap"), name, str(cfg.checkpoint), cfg.eval.get("select"),
+                             OmegaConf.to_container(cfg.select, resolve=True) if cfg.get("select") is not None else None)
     else:
         policy, name = make_policy(cfg.policy, env_cfg), str(cfg.policy.name)
     pr = env_cfg.preference

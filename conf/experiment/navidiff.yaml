@@ -15,6 +15,8 @@ defaults:  # experiment=navistar plus both stage swaps and the RLHF stage
   - override /algo: rlhf_ppo  # PPO on the learned reward after pre-training (algo=rlhf: the paper's SAC)
   - override /reward: preference  # teachers' true social reward = NaviSTAR's + preference terms
   - _self_  # fields below override
+select:  # the deployed command (conf/config.yaml's select node)
+  mode: preference  # the proposal (medoid candidate, the other candidates, the medoid turned) of least predicted side / gap / contact cost: the requested side and distance by construction at deploy (docs/models.md § Preference selection); the paper's deterministic action: none
 side_habit_episodes: 200  # after the PPO stage: its passing habit read on 200 validation episodes; a habit on the wrong side swaps the mirror's canonical side for the RLHF stage (navidiff.train.habit; docs/models.md § Side mirror)
 experiment_name: navidiff  # run folder outputs/navidiff/seed<seed>, policy name in reports
 speed_cap: deploy  # the deployed command never exceeds the preference's speed_fraction * v_pref (docs/training.md § The speed cap): without it the robot drove 0.94-0.97 of v_pref whatever it was asked; with the cap in training too (train) the PPO stage's test success at 10 humans fell from 98.6-99.8 % to 78-88 % (3 seeds)

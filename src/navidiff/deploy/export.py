@@ -72,10 +72,13 @@ class PolicyCore(nn.Module):
     Args:
         actor: a navidiff ``ProbabilisticActor`` (`make_gaussian_actor` / `make_diffusion_actor`).
         history: T of the actor's window (0: flat keys).
+        select: the DeployPolicy's `PreferenceSelect` (`navidiff.deploy.select`), applied to the deterministic
+            action as there; None: the actor's own action.
     """
 
-    def __init__(self, actor: TensorDictModule, history: int) -> None:
+    def __init__(self, actor: TensorDictModule, history: int, select: nn.Module | None = None) -> None:
         super().__init__()
+        self.select = select
         seq, dist = actor.module[0], actor.module[-1]
         self.mirror = isinstance(seq, SideMirror)  # side -1 rows run reflected (navidiff.models.mirror)
         self.canonical_side = seq.side() if self.mirror else 1.0  # -1: side +1 rows run reflected instead
@@ -119,10 +122,15 @@ class PolicyCore(nn.Module):
             loc = reflect_action(loc, sign)
         actions = self.low + (self.high - self.low) * (torch.tanh(loc) + 1.0) / 2.0
         if not self.mixture:
-            return actions
-        cost = (actions.unsqueeze(-2) - actions.unsqueeze(-3)).norm(dim=-1).sum(-1)  # (B, K): medoid, as the mixture
-        index = cost.argmin(-1)[:, None, None].expand(-1, 1, actions.shape[-1])
-        return actions.gather(-2, index).squeeze(-2)
+            action, candidates = actions, None
+        else:
+            cost = (actions.unsqueeze(-2) - actions.unsqueeze(-3)).norm(dim=-1).sum(-1)  # (B, K): medoid, as the mixture
+            index = cost.argmin(-1)[:, None, None].expand(-1, 1, actions.shape[-1])
+            action, candidates = actions.gather(-2, index).squeeze(-2), actions
+        if self.select is None:
+            return action
+        return self.select.choose(action, candidates, agents_rc[:, -1], mask[:, -1], is_static[:, -1], robot_rc[:, -1],
+                                  preference)
 
 
 def make_example_inputs(history: int, n_agents: int, dtype: torch.dtype = torch.float32) -> tuple[Tensor, ...]:
@@ -139,17 +147,20 @@ def make_example_inputs(history: int, n_agents: int, dtype: torch.dtype = torch.
     return robot, agents, mask, torch.zeros_like(mask), preference
 
 
-def _parts(policy: TensorDictModule, history: int | None) -> tuple[TensorDictModule, int, bool, str, bool]:
-    """(actor, history, use_heading, action frame, speed cap) of a DeployPolicy, or of a bare actor (``history``
-    needed; no cap)."""
+def _parts(policy: TensorDictModule, history: int | None
+           ) -> tuple[TensorDictModule, int, bool, str, bool, nn.Module | None]:
+    """(actor, history, use_heading, action frame, speed cap, preference selection or None) of a DeployPolicy, or
+    of a bare actor (``history`` needed; no cap, no selection)."""
     from navidiff.deploy.policy import DeployPolicy, ObservationHistory
+    from navidiff.deploy.select import PreferenceSelect
 
     if isinstance(policy, DeployPolicy):
         obs: ObservationHistory = policy.module[0].module
-        return policy.module[1], obs.history, obs.use_heading, policy.action_frame, policy.speed_cap
+        select = next((m.module for m in policy.module[2:] if isinstance(m.module, PreferenceSelect)), None)
+        return policy.module[1], obs.history, obs.use_heading, policy.action_frame, policy.speed_cap, select
     if history is None:
         raise ValueError("export_policy: pass history=T with a bare actor (a DeployPolicy carries it)")
-    return policy, int(history), False, "robot", False
+    return policy, int(history), False, "robot", False, None
 
 
 def export_policy(policy: TensorDictModule, example_inputs: Sequence[Tensor] | None, path: str | Path, *,
@@ -169,8 +180,8 @@ def export_policy(policy: TensorDictModule, example_inputs: Sequence[Tensor] | N
         ExportError: the policy has a port-Hamiltonian stage, or an action distribution without a known
             deterministic action.
     """
-    actor, t, use_heading, frame, speed_cap = _parts(policy, history)
-    core = PolicyCore(actor, t).eval()
+    actor, t, use_heading, frame, speed_cap, select = _parts(policy, history)
+    core = PolicyCore(actor, t, select).eval()
     meta = dict(metadata or {})
     if example_inputs is None:
         if "n_agents" not in meta:
@@ -178,7 +189,8 @@ def export_policy(policy: TensorDictModule, example_inputs: Sequence[Tensor] | N
         example_inputs = make_example_inputs(t, int(meta["n_agents"]))
     example_inputs = tuple(example_inputs)
     meta.update(history=t, n_agents=int(example_inputs[1].shape[-2]), use_heading=use_heading, action_frame=frame,
-                speed_cap=speed_cap, mixture=core.mixture, format="navidiff.deploy.export/1")
+                speed_cap=speed_cap, mixture=core.mixture, select="none" if select is None else select.settings.mode,
+                format="navidiff.deploy.export/1")
     with torch.no_grad():
         program = torch.export.export(core, example_inputs)
     path = Path(path)

@@ -17,13 +17,14 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import Tensor, nn
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from navidiff.deploy.select import PreferenceSelect, SelectSettings, check_select
 from navidiff.envs.action_frame import ACTION_FRAMES, ActionToWorld, action_frame_of
 from navidiff.envs.speed_cap import SpeedCap, check_speed_cap
 from navidiff.envs.transforms import hist_key, robot_centric
-from navidiff.keys import (ACTION, AGENT_IS_STATIC, AGENT_MASK, AGENTS, AGENTS_RC, PREFERENCE, ROBOT_RC, ROBOT_STATE,
-                           STEP_COUNT)
+from navidiff.keys import (ACTION, AGENT_IS_STATIC, AGENT_MASK, AGENTS, AGENTS_RC, CAND_ACTIONS, PREFERENCE, ROBOT_RC,
+                           ROBOT_STATE, STEP_COUNT)
 
-__all__ = ["DeployPolicy", "ObservationHistory", "deploy_policy_of", "make_deploy_policy", "with_speed_cap"]
+__all__ = ["DeployPolicy", "ObservationHistory", "deploy_policy_of", "make_deploy_policy", "rebuild", "with_speed_cap"]
 
 _FRAME_KEYS = (ROBOT_RC, AGENTS_RC, AGENT_MASK, AGENT_IS_STATIC)  # = envs.factory.HISTORY_KEYS
 
@@ -87,7 +88,8 @@ class ObservationHistory(nn.Module):
 
 
 class DeployPolicy(TensorDictSequential):
-    """``ObservationHistory``, the actor, [`SpeedCap`,] then (robot-frame actions) ``ActionToWorld``; deterministic.
+    """``ObservationHistory``, the actor, [`PreferenceSelect`,] [`SpeedCap`,] then (robot-frame actions)
+    ``ActionToWorld``; deterministic.
 
     Reads the bare env's world-frame observation and writes a world-frame ``keys.ACTION`` (and
     whatever the actor writes), so it runs in ``navidiff.eval.evaluate`` like any non-learned
@@ -102,11 +104,14 @@ class DeployPolicy(TensorDictSequential):
             the diffusion actor's medoid candidate).
         speed_cap: cap the command at the preference's ``speed_fraction * v_pref`` (``navidiff.envs.speed_cap``;
             on for a run's ``speed_cap`` ``deploy`` or ``train``).
+        select: `SelectSettings` of the deploy-time preference selection (``select``, `navidiff.deploy.select`);
+            None or mode ``none``: the actor's own action. Holonomic robot-frame actors only.
     """
 
     def __init__(self, actor: TensorDictModule, history: int, use_heading: bool = False,
                  action_frame: str = "robot",
-                 exploration: ExplorationType = ExplorationType.DETERMINISTIC, speed_cap: bool = False) -> None:
+                 exploration: ExplorationType = ExplorationType.DETERMINISTIC, speed_cap: bool = False,
+                 select: SelectSettings | None = None) -> None:
         if action_frame not in ACTION_FRAMES:
             raise ValueError(f"action_frame={action_frame!r}: allowed: {', '.join(ACTION_FRAMES)}")
         obs = ObservationHistory(history, use_heading)
@@ -114,6 +119,8 @@ class DeployPolicy(TensorDictSequential):
         frames = TensorDictModule(obs, in_keys=[ROBOT_STATE, AGENTS, AGENT_MASK, AGENT_IS_STATIC, STEP_COUNT],
                                   out_keys=out_keys)
         modules = [frames, actor]
+        if select is not None and select.on:
+            modules.append(_select_module(actor, select, use_heading, action_frame, speed_cap))
         if speed_cap:
             modules.append(TensorDictModule(SpeedCap(use_heading), in_keys=[ACTION, ROBOT_STATE, PREFERENCE],
                                             out_keys=[ACTION]))
@@ -132,6 +139,12 @@ class DeployPolicy(TensorDictSequential):
         """Whether the command is capped at the preference's speed (`SpeedCap`)."""
         return any(isinstance(m.module, SpeedCap) for m in self.module[2:])
 
+    @property
+    def select(self) -> SelectSettings:
+        """The settings of its `PreferenceSelect` (mode ``none`` without one, as policies saved before it)."""
+        found = [m.module for m in self.module[2:] if isinstance(m.module, PreferenceSelect)]
+        return found[0].settings if found else SelectSettings()
+
     def forward(self, tensordict: TensorDictBase, *args: Any, **kwargs: Any) -> TensorDictBase:
         with set_exploration_type(self.exploration), torch.no_grad():
             return super().forward(tensordict, *args, **kwargs)
@@ -141,25 +154,55 @@ class DeployPolicy(TensorDictSequential):
         self.module[0].module.reset()
 
 
+def _select_module(actor: TensorDictModule, select: SelectSettings, use_heading: bool, action_frame: str,
+                   speed_cap: bool) -> TensorDictModule:
+    """The `PreferenceSelect` stage for ``actor`` (its action box and candidates); raises where it has no meaning."""
+    if use_heading or action_frame != "robot":
+        raise ValueError(f"select.mode={select.mode!r}: the preference selection scores robot-frame velocity "
+                         "commands of a holonomic robot (env.robot.kinematics=holonomic, action_frame=robot); "
+                         "use select.mode=none here")
+    dist = actor.module[-1]
+    kwargs = getattr(dist, "distribution_kwargs", None) or {}
+    if "low" not in kwargs or "high" not in kwargs:
+        raise ValueError(f"select.mode={select.mode!r}: the actor has no action box (distribution_kwargs low / high); "
+                         "use select.mode=none")
+    from navidiff.models.mixture import UniformTanhMixture
+
+    mixture = getattr(dist, "distribution_class", None) is UniformTanhMixture
+    in_keys = [ACTION] + ([CAND_ACTIONS] if mixture else []) + [AGENTS_RC, AGENT_MASK, AGENT_IS_STATIC, ROBOT_RC,
+                                                                   PREFERENCE]
+    return TensorDictModule(PreferenceSelect(select, kwargs["low"], kwargs["high"], mixture, speed_cap),
+                            in_keys=in_keys, out_keys=[ACTION])
+
+
 def make_deploy_policy(actor: TensorDictModule, history: int, kinematics: str = "holonomic",
-                       action_frame: str = "robot", speed_cap: bool = False) -> DeployPolicy:
+                       action_frame: str = "robot", speed_cap: bool = False,
+                       select: SelectSettings | None = None) -> DeployPolicy:
     """The actor wrapped for bare-env evaluation; ``kinematics`` as ``env.robot.kinematics``."""
     return DeployPolicy(actor, history, use_heading=kinematics == "unicycle",
-                        action_frame=action_frame_of(action_frame, kinematics), speed_cap=speed_cap)
+                        action_frame=action_frame_of(action_frame, kinematics), speed_cap=speed_cap, select=select)
 
 
 def deploy_policy_of(actor: TensorDictModule, cfg: Any) -> DeployPolicy:
-    """`make_deploy_policy` with a run config's ``history``, ``env.robot.kinematics``, ``action_frame`` and
-    ``speed_cap`` (absent in configs before it: off)."""
+    """`make_deploy_policy` with a run config's ``history``, ``env.robot.kinematics``, ``action_frame``,
+    ``speed_cap`` and ``select`` (absent in configs before them: off)."""
     return make_deploy_policy(actor, int(cfg.history), str(cfg.env.robot.kinematics), str(cfg.action_frame),
-                              check_speed_cap(cfg.get("speed_cap")) != "none")
+                              check_speed_cap(cfg.get("speed_cap")) != "none", check_select(cfg.get("select")))
+
+
+def rebuild(policy: DeployPolicy, speed_cap: bool | None = None, select: SelectSettings | None = None) -> DeployPolicy:
+    """``policy`` itself when neither ``speed_cap`` nor ``select`` (None: as saved) changes it, else a DeployPolicy of
+    the same actor, window, heading, frame and exploration with them."""
+    cap = policy.speed_cap if speed_cap is None else bool(speed_cap)
+    sel = policy.select if select is None else select
+    if cap == policy.speed_cap and sel == policy.select:
+        return policy
+    obs = policy.module[0].module
+    return DeployPolicy(policy.module[1], obs.history, obs.use_heading, policy.action_frame, policy.exploration,
+                        speed_cap=cap, select=sel)
 
 
 def with_speed_cap(policy: DeployPolicy, speed_cap: bool) -> DeployPolicy:
     """``policy`` itself when its `DeployPolicy.speed_cap` is ``speed_cap``, else a DeployPolicy of the same actor,
     window, heading, frame and exploration with the cap added or taken out (``eval.speed_cap``)."""
-    if policy.speed_cap == bool(speed_cap):
-        return policy
-    obs = policy.module[0].module
-    return DeployPolicy(policy.module[1], obs.history, obs.use_heading, policy.action_frame, policy.exploration,
-                        speed_cap=bool(speed_cap))
+    return rebuild(policy, speed_cap=bool(speed_cap))

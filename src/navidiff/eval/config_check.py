@@ -19,6 +19,7 @@ from navidiff.sim.validate import check_preference
 __all__ = ["EVAL_SPEED_CAPS", "check_eval_config"]
 
 EVAL_SPEED_CAPS = ("none", "deploy")  # eval.speed_cap: rebuild a saved DeployPolicy without / with the speed cap
+EVAL_SELECTS = ("none", "preference")  # eval.select: rebuild a saved DeployPolicy without / with the preference selection
 
 
 def _is_int(v: Any) -> bool:
@@ -78,6 +79,9 @@ def check_eval_config(cfg: DictConfig, settings: bool = True) -> None:
     cap = ev.get("speed_cap")
     if cap is not None and cap not in EVAL_SPEED_CAPS:
         fail("speed_cap", cap, f"allowed: null (as saved), {', '.join(EVAL_SPEED_CAPS)}")
+    sel = ev.get("select")
+    if sel is not None and sel not in EVAL_SELECTS:
+        fail("select", sel, f"allowed: null (as saved), {', '.join(EVAL_SELECTS)}")
     mode = ev.get("preferences", "default")
     if mode not in PREFERENCE_MODES:
         fail("preferences", mode, f"allowed: {', '.join(PREFERENCE_MODES)}")

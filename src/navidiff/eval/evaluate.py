@@ -93,21 +93,33 @@ def load_policy_and_config(path: str | Path) -> tuple[TensorDictModule, dict[str
     return obj, config
 
 
-def recap(policy: TensorDictModule, speed_cap: str | None, name: str, source: str) -> tuple[TensorDictModule, str]:
-    """``eval.speed_cap`` applied to a loaded checkpoint: ``null`` keeps it as saved; ``none`` / ``deploy`` rebuilds
-    a `navidiff.deploy.DeployPolicy` without / with the speed cap (`navidiff.deploy.policy.with_speed_cap`); a
-    policy so changed is reported as ``<name>_uncapped`` / ``<name>_capped``. Anything but a DeployPolicy raises."""
-    from navidiff.deploy.policy import DeployPolicy, with_speed_cap
+def recap(policy: TensorDictModule, speed_cap: str | None, name: str, source: str, select: str | None = None,
+          select_node: Mapping[str, Any] | None = None) -> tuple[TensorDictModule, str]:
+    """``eval.speed_cap`` and ``eval.select`` applied to a loaded checkpoint: ``null`` keeps each as saved;
+    ``speed_cap`` ``none`` / ``deploy`` rebuilds a `navidiff.deploy.DeployPolicy` without / with the speed cap
+    (`navidiff.deploy.policy.with_speed_cap`), ``select`` ``none`` / ``preference`` without / with the preference
+    selection (the settings of ``select_node``, the run config's ``select``). A policy so changed is reported as
+    ``<name>_uncapped`` / ``<name>_capped`` and ``<name>_noselect`` / ``<name>_select``. Anything but a
+    DeployPolicy raises."""
+    from navidiff.deploy.policy import DeployPolicy, rebuild
+    from navidiff.deploy.select import check_select
 
-    if speed_cap is None:
+    if speed_cap is None and select is None:
         return policy, name
     if not isinstance(policy, DeployPolicy):
-        raise ValueError(f"eval.speed_cap={speed_cap!r}: checkpoint={source!r} holds a {type(policy).__name__}, "
-                         "not a DeployPolicy (a training run's policy.pt); use eval.speed_cap=null")
-    capped = with_speed_cap(policy, speed_cap == "deploy")
-    if capped is policy:
+        field = "speed_cap" if speed_cap is not None else "select"
+        raise ValueError(f"eval.{field}={speed_cap if speed_cap is not None else select!r}: checkpoint={source!r} "
+                         f"holds a {type(policy).__name__}, not a DeployPolicy (a training run's policy.pt); use "
+                         f"eval.{field}=null")
+    settings = None if select is None else check_select({**dict(select_node or {}), "mode": select})
+    changed = rebuild(policy, None if speed_cap is None else speed_cap == "deploy", settings)
+    if changed is policy:
         return policy, name
-    return capped, name + ("_capped" if capped.speed_cap else "_uncapped")
+    if changed.speed_cap != policy.speed_cap:
+        name += "_capped" if changed.speed_cap else "_uncapped"
+    if changed.select != policy.select:
+        name += "_select" if changed.select.on else "_noselect"
+    return changed, name
 
 
 # The fields a trained policy's inputs and outputs are defined by: a policy evaluated where any differs
