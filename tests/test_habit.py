@@ -77,3 +77,18 @@ def test_no_habit_step_without_episodes_or_mirror_and_a_bad_value_is_refused(tmp
     with pytest.raises(ValueError, match=r"side_habit_episodes=-3: must be an integer >= 0"):
         run_training(_cfg("side_habit_episodes=-3", "eval.humans=[3]", f"run_dir={tmp_path / 'run'}"))
     assert not (tmp_path / "run").exists()
+
+
+def test_the_habit_is_read_without_the_deploy_time_selection() -> None:
+    """A policy.pt saved with `select` on passes on the requested side by construction: the habit step reads the
+    networks alone (the same actor, the selection taken out), and what it reads differs from the selected policy's."""
+    from navidiff.deploy.policy import rebuild
+    from navidiff.deploy.select import check_select
+
+    cfg = _cfg()
+    plain = load_policy(FIXTURE)
+    selected = rebuild(plain, select=check_select({"mode": "preference"}))
+    bare = habit.habit_policy(selected)
+    assert not bare.select.on and bare.module[1] is selected.module[1]
+    assert measure_side_habit(bare, cfg, 40) == measure_side_habit(plain, cfg, 40)
+    assert measure_side_habit(selected, cfg, 40) != measure_side_habit(plain, cfg, 40)

@@ -9,8 +9,9 @@ relative motion d_n(t) = r_n + (v_n - u) t):
 
 - **side** (only where the preference asks for a side sigma = +-1): the humans it would pass on the other side.
   A pass is the metric's (`navidiff.eval.compliance.step_passes`): the human goes from ahead to abeam along the
-  heading h = u / |u| (at t* = h.r_n / h.(u - v_n) in (0, horizon]) within ``side_radius`` centre distance,
-  on the side sign(h x d_n(t*)) (+1: the human on the robot's left, the robot passing on the right);
+  heading h = u / |u| (at t* = h.r_n / h.(u - v_n) in (0, horizon]) within ``side_radius`` centre distance
+  (default 2 m: the metric's 1.5 m plus a margin for the prediction's error), on the side sign(h x d_n(t*))
+  (+1: the human on the robot's left, the robot passing on the right);
 - **gap**: the preferred social distance d* minus the smallest predicted surface gap min_t |d_n(t)| - (r + r_n)
   over t in [0, horizon] and the humans, where positive (m);
 - **collision**: 1 when that smallest gap is below 0;
@@ -46,7 +47,7 @@ class SelectSettings:
     horizon: float = 3.0
     rotations: tuple[float, ...] = (-1.2, -0.9, -0.6, -0.3, 0.3, 0.6, 0.9, 1.2)
     scales: tuple[float, ...] = (1.0,)
-    side_radius: float = 1.5
+    side_radius: float = 2.0
     w_side: float = 1.0
     w_gap: float = 2.0
     w_collision: float = 10.0

@@ -26,7 +26,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from navidiff.models.mirror import find_mirror
 
-__all__ = ["HABIT_FILE", "apply_side_habit", "check_side_habit", "measure_side_habit"]
+__all__ = ["HABIT_FILE", "apply_side_habit", "check_side_habit", "habit_policy", "measure_side_habit"]
 
 HABIT_FILE = "side_habit.json"
 HABIT_POLICY = "policy_habit.pt"
@@ -38,6 +38,15 @@ def check_side_habit(cfg: DictConfig) -> int:
     if isinstance(n, bool) or not isinstance(n, int) or n < 0:
         raise ValueError(f"side_habit_episodes={n!r}: must be an integer >= 0 (0: keep model.actor.canonical_side)")
     return n
+
+
+def habit_policy(policy: Any) -> Any:
+    """The networks' own habit: ``policy`` without its deploy-time preference selection (``select``), which would
+    otherwise pass on the requested side for them (the same actor; other policies as given)."""
+    from navidiff.deploy.policy import DeployPolicy, rebuild
+    from navidiff.deploy.select import SelectSettings
+
+    return rebuild(policy, select=SelectSettings()) if isinstance(policy, DeployPolicy) else policy
 
 
 def measure_side_habit(policy: Any, cfg: DictConfig, episodes: int) -> dict[str, Any]:
@@ -76,7 +85,7 @@ def apply_side_habit(cfg: DictConfig, pretrain_dir: Path) -> DictConfig:
         if mirror is None:
             raise ValueError(f"side_habit_episodes={episodes}: {pretrain_dir / 'policy.pt'} has no side mirror")
         decision = {"episodes": episodes, "humans": int(cfg.env.num_humans), "canonical_side_before": mirror.side(),
-                    **measure_side_habit(policy, cfg, episodes)}
+                    **measure_side_habit(habit_policy(policy), cfg, episodes)}
         share = decision["side_compliance"]
         decision["canonical_side"] = -mirror.side() if share == share and share < 0.5 else mirror.side()
         if decision["canonical_side"] != mirror.side():  # the PPO stage's policy as the fine-tuning stage starts it
