@@ -73,6 +73,7 @@ ACCEPTED = [
     ("go to the kitchen but not too fast", (KITCHEN, "kitchen", None, None, MODERATE)),
     ("a little slower please", (None, None, None, None, MODERATE)),
     ("a bit faster", (None, None, None, None, 1.0)),
+    ("walk to the door passing people on the left and keep half a metre from them", (DOOR, "door", 0.5, -1, None)),
 ]
 
 # text -> (substrings of the message, understood, not_understood)

@@ -36,7 +36,7 @@ STOP_WORDS = frozenset(
     "thanks thank thankyou cheers hey hi hello dear mate buddy".split())
 
 _NUM = r"-?(?:\d+(?:\.\d+)?|\.\d+)"
-_PEOPLE = r"(?:people|persons?|humans?|pedestrians?|others|everyone|everybody|anyone|anybody|crowds?|folks)"
+_PEOPLE = r"(?:people|persons?|humans?|pedestrians?|others|everyone|everybody|anyone|anybody|crowds?|folks|them)"
 _PEOPLE_AFTER = rf"(?:\s+(?:away\s+)?(?:from|of|to|between)\s+(?:the\s+|other\s+|any\s+)*{_PEOPLE})?"
 _UNIT_ALT = r"centimet(?:re|er)s?|millimet(?:re|er)s?|met(?:re|er)s?|feet|foot|cm|mm|ft|m"
 _UNIT = rf"(?P<unit>{_UNIT_ALT})\b"
