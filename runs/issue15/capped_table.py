@@ -5,6 +5,7 @@ compliance on the per-episode drawn preferences; "better" / "worse": 95 % interv
     python runs/issue15/capped_table.py > runs/issue15/capped_table.md
     python runs/issue15/capped_table.py nd_mirror_side2 > runs/issue15/capped_table_nd_mirror_side2.md   # NAME=... eval_capped.sh
     python runs/issue15/capped_table.py nd_side2_cc nd_side2_h nd_side2_cc   # one run name per seed (0, 1, 2)
+    python runs/issue15/capped_table.py nd_select --tag _noselect   # TAG=_noselect eval_capped.sh's folders
 """
 import json
 import sys
@@ -19,14 +20,19 @@ METRICS = [("success_rate", "+"), ("social_score", "+"), ("preference_cost", "-"
 
 print("| seed | stage | tested | SR10 (test pref) | " + " | ".join(f"{k} (drawn prefs)" for k, _ in METRICS) + " |")
 print("|---" * (4 + len(METRICS)) + "|")
-NAMES = sys.argv[1:] or ["navidiff"]
+ARGS = sys.argv[1:]
+TAG = ""
+if "--tag" in ARGS:
+    i = ARGS.index("--tag")
+    TAG, ARGS = ARGS[i + 1], ARGS[:i] + ARGS[i + 2:]
+NAMES = ARGS or ["navidiff"]
 if len(NAMES) not in (1, len(PPO)):
     sys.exit(f"give one run name or one per seed ({len(PPO)}), got {NAMES}")
 for s, ppo in enumerate(PPO):
     NAME = NAMES[s % len(NAMES)]
     rlhf = Path(f"outputs/issue14/capped/{NAME}/seed{s}")
     ppo = ppo if NAME == "navidiff" else rlhf / "pretrain"
-    pref = Path("outputs/issue15/capped_pref") / ("" if NAME == "navidiff" else NAME) / f"seed{s}"
+    pref = Path("outputs/issue15/capped_pref") / ("" if NAME == "navidiff" else NAME + TAG) / f"seed{s}"
     rows = {}
     for stage, run in (("ppo", Path(ppo)), ("rlhf", rlhf)):
         test = json.loads((run / "metrics.json").read_text())
