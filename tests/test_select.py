@@ -116,8 +116,8 @@ def test_predicted_passes_are_the_metrics_passes() -> None:
     present = mask[:, None, None, :].expand(-1, u.shape[1], steps, -1)
     passed, sides = step_passes(rel[:, :, :-1], rel[:, :, 1:], vel, torch.ones(()), present, sel.settings.side_radius)
     expected = (passed & (sides != side[:, None, None, None])).sum((-1, -2)).to(torch.float64)
-    # a pass within one sampling step of the horizon, or at the radius, may fall either way
-    assert (got != expected).double().mean() < 0.01 and expected.sum() > 50
+    # (a pass within one 5 ms sampling step of the horizon or exactly at the radius could fall either way; none here)
+    assert torch.equal(got, expected) and expected.sum() > 100
 
 
 def test_bad_settings_name_the_field() -> None:
