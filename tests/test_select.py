@@ -129,6 +129,11 @@ def test_bad_settings_name_the_field() -> None:
     cfg, *_ = _setup("navidiff", "eval.select=best")
     with pytest.raises(ValueError, match=r"eval\.select='best'"):
         check_eval_config(cfg)
+    cfg, *_ = _setup("navidiff", "eval.select=preference")  # no checkpoint: nothing to rebuild
+    with pytest.raises(ValueError, match=r"eval\.select='preference': rebuilds a saved policy: it needs checkpoint="):
+        check_eval_config(cfg)
+    cfg, *_ = _setup("navidiff", "eval.select=preference", "checkpoint=some/policy.pt")
+    check_eval_config(cfg, settings=False)  # (the tiny env's circle holds fewer than eval.humans' 15)
 
 
 @pytest.mark.parametrize("experiment", ["navidiff", "navistar"])

@@ -82,6 +82,9 @@ def check_eval_config(cfg: DictConfig, settings: bool = True) -> None:
     sel = ev.get("select")
     if sel is not None and sel not in EVAL_SELECTS:
         fail("select", sel, f"allowed: null (as saved), {', '.join(EVAL_SELECTS)}")
+    elif sel is not None and not cfg.get("checkpoint"):
+        fail("select", sel, "rebuilds a saved policy: it needs checkpoint=... (a run's policy.pt); a policy=... robot "
+                            "or a training takes the top-level select node instead")
     mode = ev.get("preferences", "default")
     if mode not in PREFERENCE_MODES:
         fail("preferences", mode, f"allowed: {', '.join(PREFERENCE_MODES)}")
