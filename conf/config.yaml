@@ -55,7 +55,7 @@ select:  # the deployed command chosen by the preference among the actor's propo
   horizon: 3.0  # s, humans and robot extrapolated at constant velocity this far ahead
   rotations: [-1.2, -0.9, -0.6, -0.3, 0.3, 0.6, 0.9, 1.2]  # rad, the actor's action turned by each (proposals beside the diffusion actor's candidates)
   scales: [1.0]  # fractions of the action's speed, each crossed with every rotation (and the action itself)
-  side_radius: 2.0  # m, centre distance within which a predicted pass counts: the side_compliance metric's 1.5 m plus 0.5 m for the prediction's error (at 1.5 the selected policies passed on the requested side 72-84 % of the time, at 2.0 94-96 %: docs/metrics.md § Preference selection)
+  side_radius: 2.0  # m, centre distance within which a predicted pass counts: the side_compliance metric's 1.5 m plus 0.5 m for the prediction's error (on three NaviDIFF policies, 500 episodes per point: at 1.5 m 71.5-84.5 % of the passes on the requested side on two of them, at 2 m 93-99 % on all three: docs/metrics.md § Preference selection)
   w_side: 1.0  # cost per predicted pass on the side opposite the requested one (only where a side is requested)
   w_gap: 2.0  # cost per m of predicted surface gap short of the preferred social distance
   w_collision: 10.0  # cost of a predicted contact (gap < 0)
