@@ -21,7 +21,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from navidiff.envs.factory import apply_threads, to_env_config
-from navidiff.eval.evaluate import check_policy_config, evaluate, load_policy_and_config, recap
+from navidiff.eval.evaluate import check_policy_config, evaluate, load_policy_and_config, recap_config
 from navidiff.eval.config_check import check_eval_config
 from navidiff.eval.preferences import evaluate_preferences
 from navidiff.policies.factory import make_policy
@@ -41,8 +41,7 @@ def main(cfg: DictConfig) -> None:
         name = str((trained or {}).get("experiment_name") or Path(cfg.checkpoint).stem)
         for line in check_policy_config(trained, cfg, str(cfg.checkpoint)):  # raises unless allowed
             warnings.warn(f"eval.allow_config_mismatch=true: {line}", stacklevel=1)
-        policy, name = recap(policy, cfg.eval.get("speed_cap"), name, str(cfg.checkpoint), cfg.eval.get("select"),
-                             OmegaConf.to_container(cfg.select, resolve=True) if cfg.get("select") is not None else None)
+        policy, name = recap_config(policy, cfg, name, str(cfg.checkpoint))
     else:
         # the preference-reading variant of a robot is its own row in the reports, and so is the ORCA robot
         # with CrowdNav's margin (0) where the env's default gives it the humans' (NaviSTAR's 0.25 m)

@@ -26,7 +26,7 @@ from omegaconf import DictConfig, OmegaConf
 from navidiff.deploy.planner import PlannerSettings, command_warnings, reads_preference
 from navidiff.envs.factory import apply_threads, to_env_config
 from navidiff.eval.evaluate import (
-    check_policy_config, evaluate_setting, load_policy_and_config, recap, with_preference, write_json,
+    check_policy_config, evaluate_setting, load_policy_and_config, recap_config, with_preference, write_json,
 )
 from navidiff.eval.config_check import check_eval_config
 from navidiff.eval.render import animate_episode, plot_episode
@@ -55,8 +55,7 @@ def main(cfg: DictConfig) -> None:
         (policy, trained), name = load_policy_and_config(cfg.checkpoint), Path(cfg.checkpoint).stem
         for line in check_policy_config(trained, cfg, str(cfg.checkpoint)):  # raises unless allowed
             warnings.warn(f"eval.allow_config_mismatch=true: {line}", stacklevel=1)
-        policy, name = recap(policy, cfg.eval.get("speed_cap"), name, str(cfg.checkpoint), cfg.eval.get("select"),
-                             OmegaConf.to_container(cfg.select, resolve=True) if cfg.get("select") is not None else None)
+        policy, name = recap_config(policy, cfg, name, str(cfg.checkpoint))
     else:
         policy, name = make_policy(cfg.policy, env_cfg), str(cfg.policy.name)
     pr = env_cfg.preference

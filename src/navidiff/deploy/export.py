@@ -40,7 +40,7 @@ from navidiff.envs.transforms import AGENT_RC_DIM, ROBOT_RC_DIM, hist_key
 from navidiff.models.heads import BoxTanhNormal
 from navidiff.models.mirror import SideMirror, mirror_sign, reflect_action, reflect_inputs
 from navidiff.models.mixture import UniformTanhMixture
-from navidiff.models.stages import PortHamiltonianStage
+from navidiff.models.stages import PortHamiltonianStage, from_pre_tanh
 
 __all__ = ["META_FILE", "ExportError", "ExportedPolicy", "PolicyCore", "export_policy", "load_exported",
            "make_example_inputs"]
@@ -120,7 +120,7 @@ class PolicyCore(nn.Module):
         loc = values[self._loc_key]
         if sign is not None:  # the action parameters back in the world's frame
             loc = reflect_action(loc, sign)
-        actions = self.low + (self.high - self.low) * (torch.tanh(loc) + 1.0) / 2.0
+        actions = from_pre_tanh(loc, self.low, self.high)
         if not self.mixture:
             action, candidates = actions, None
         else:

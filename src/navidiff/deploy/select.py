@@ -34,6 +34,9 @@ from typing import Any, Mapping
 import torch
 from torch import Tensor, nn
 
+from navidiff.models.stages import from_pre_tanh
+from navidiff.sim.kinematics import holonomic
+
 __all__ = ["SELECT_MODES", "PreferenceSelect", "SelectSettings", "check_select"]
 
 SELECT_MODES = ("none", "preference")  # select.mode
@@ -123,7 +126,7 @@ class PreferenceSelect(nn.Module):
     def forward(self, action: Tensor, *rest: Tensor) -> Tensor:
         if self.mixture:
             cand, agents_rc, mask, is_static, robot_rc, preference = rest
-            box = self.low + (self.high - self.low) * (torch.tanh(cand) + 1.0) / 2.0
+            box = from_pre_tanh(cand, self.low, self.high)
         else:
             agents_rc, mask, is_static, robot_rc, preference = rest
             box = None
@@ -167,8 +170,7 @@ class PreferenceSelect(nn.Module):
         st = self.settings
         u = self.proposals(action, candidates)
         v_max = robot_rc[:, 1] * (preference[:, 2] if self.speed_cap else 1.0)
-        norm = torch.linalg.vector_norm(u, dim=-1, keepdim=True)
-        u = u * torch.clamp(v_max.reshape(-1, 1, 1) / norm.clamp_min(1e-12), max=1.0)
+        u = holonomic(u, v_max.unsqueeze(-1), torch.zeros_like(u[..., 0]))[0]  # the simulator's norm clip
         humans = mask.bool() & ~is_static.bool()
         c = self.costs(u, agents_rc, humans, preference)
         cost = st.w_side * c["side"] + st.w_gap * c["gap"] + st.w_collision * c["collision"] + \

@@ -122,6 +122,12 @@ def recap(policy: TensorDictModule, speed_cap: str | None, name: str, source: st
     return changed, name
 
 
+def recap_config(policy: TensorDictModule, cfg: DictConfig, name: str, source: str) -> tuple[TensorDictModule, str]:
+    """`recap` with ``cfg``'s ``eval.speed_cap``, ``eval.select`` and ``select`` node (recipes/evaluate.py, navigate.py)."""
+    node = OmegaConf.to_container(cfg.select, resolve=True) if cfg.get("select") is not None else None
+    return recap(policy, cfg.eval.get("speed_cap"), name, source, cfg.eval.get("select"), node)
+
+
 # The fields a trained policy's inputs and outputs are defined by: a policy evaluated where any differs
 # reads its observations or writes its actions in another meaning (a unicycle (v, w) read as (vx, vy) ...).
 POLICY_ENV_FIELDS = ("env.robot.kinematics", "env.time_step", "env.robot.v_pref", "env.robot.max_angular_speed",

@@ -24,7 +24,7 @@ from navidiff.models.heads import GaussianHead, ScaleMap, make_mlp
 from navidiff.models.port_hamiltonian import PortHamiltonianLayer
 
 __all__ = ["ANCHOR_SHRINK", "AnchoredGaussianHead", "LeapfrogStage", "PortHamiltonianStage", "ScaleHead",
-           "to_pre_tanh"]
+           "from_pre_tanh", "to_pre_tanh"]
 
 ANCHOR_SHRINK = 0.99  # |normalised anchor| <= 0.99 before atanh: pre-tanh anchors stay within atanh(0.99) = 2.65
 
@@ -33,6 +33,11 @@ def to_pre_tanh(action: Tensor, low: Tensor, high: Tensor, shrink: float = ANCHO
     """``z = atanh(shrink * (2 (a - low) / (high - low) - 1))`` for actions a in the box (smooth for |.| <= 1)."""
     unit = (2.0 * (action - low) / (high - low) - 1.0).clamp(-1.0, 1.0)
     return torch.atanh(shrink * unit)
+
+
+def from_pre_tanh(z: Tensor, low: Tensor, high: Tensor) -> Tensor:
+    """``a = low + (high - low) (tanh(z) + 1) / 2``: pre-tanh locations in the action box (the squashed median)."""
+    return low + (high - low) * (torch.tanh(z) + 1.0) / 2.0
 
 
 class PortHamiltonianStage(nn.Module):
