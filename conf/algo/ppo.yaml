@@ -18,7 +18,7 @@ normalize_advantage: true  # (A - mean) / (std + 1e-5) over the whole batch afte
 clip_value: 0.2  # clipped value loss max((V-R)^2, (V_clip-R)^2), V_clip within V_old +- 0.2 (NaviSTAR); null = unclipped
 lr: 4.0e-5  # Adam learning rate (NaviSTAR and the paper: 4e-5)
 adam_eps: 1.0e-5  # Adam epsilon (NaviSTAR)
-target_kl: null  # null: every epoch x minibatch update; a number: an iteration's updates stop at the first minibatch whose approximate KL to the collecting policy exceeds 1.5 x target_kl (Stable-Baselines3's early stop; navidiff.train.on_policy.update); algo=rlhf_ppo: 0.05
+target_kl: null  # null: every epoch x minibatch update; a number: an iteration's updates stop at the first minibatch whose approximate KL to the collecting policy exceeds 1.5 x target_kl (Stable-Baselines3's early stop; navidiff.train.on_policy.update); algo=rlhf_ppo: null too (0.05 from 2026-12-22 to 12-24)
 max_grad_norm: 0.5  # gradient-norm clip over actor + critic parameters together (NaviSTAR max_grad_norm)
 anneal_lr: false  # true: lr decays linearly to 0 over total_frames (NaviSTAR keeps it constant)
 value_pass: one  # one: V(s') reused from the next step's V(s) where the episode goes on (one critic pass, the same values to float rounding); two: torchrl's separate pass over the next states

@@ -40,7 +40,7 @@ model:  # I_C into every network that judges it (measured on Table P, seed 0: do
 algo:  # the RLHF stage (conf/algo/rlhf_ppo.yaml; the PPO values above apply to `pretrain` only). Set here because experiment=navistar's algo values (400k frames, ...) would win over the algo group's; issue 15's SAC stage is algo=rlhf algo.num_envs=32 algo.total_frames=32000
   num_envs: 64  # envs per batch (64 x 25 = 1600 frames per iteration, as the PPO stage)
   rollout_steps: 25  # steps per env per iteration (PPO)
-  total_frames: 64000  # frames of fine-tuning: 40 PPO iterations, 3 feedback rounds x 100 labels at the parts/feedback.yaml schedule (3200, 9600, 16000 frames), 48k frames on the last model
+  total_frames: 128000  # frames of fine-tuning: 80 PPO iterations, 3 feedback rounds x 100 labels at the parts/feedback.yaml schedule (3200, 9600, 16000 frames), 112k frames on the last model; with conf/algo/rlhf_ppo.yaml's target_kl null (docs/training.md § Fine-tuning on PPO)
   lr: 3.0e-4  # PPO Adam learning rate, decayed linearly to 0 over the stage (anneal_lr): 1e-3 (the PPO stage's start) made the first fine-tuning iteration clip 78-87 % of the ratios and dropped seed 1's validation success by 6 points (13 in a 128k-frame run); 3e-4 kept it, and its test success summed over 3 seeds x 3 crowd sizes is above the PPO stage's (docs/training.md § Fine-tuning on PPO)
   anneal_lr: true  # linear decay to 0 over the stage's frames
   q_reads_preference: true  # with algo=rlhf (SAC): each Q-network reads the preference (PPO's critic reads it through model.critic above)
