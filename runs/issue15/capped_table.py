@@ -11,7 +11,7 @@ import json
 import sys
 from pathlib import Path
 
-from table_cells import cell, mark
+from table_cells import cell, mark, split_tag
 
 PPO = ["outputs/issue14/nd_ppo_base/seed0", "outputs/issue15/accept/navidiff/seed1/pretrain",
        "outputs/issue15/accept/navidiff/seed2/pretrain"]  # the RLHF stages' init_from
@@ -20,11 +20,7 @@ METRICS = [("success_rate", "+"), ("social_score", "+"), ("preference_cost", "-"
 
 print("| seed | stage | tested | SR10 (test pref) | " + " | ".join(f"{k} (drawn prefs)" for k, _ in METRICS) + " |")
 print("|---" * (4 + len(METRICS)) + "|")
-ARGS = sys.argv[1:]
-TAG = ""
-if "--tag" in ARGS:
-    i = ARGS.index("--tag")
-    TAG, ARGS = ARGS[i + 1], ARGS[:i] + ARGS[i + 2:]
+TAG, ARGS = split_tag(sys.argv[1:])
 NAMES = ARGS or ["navidiff"]
 if len(NAMES) not in (1, len(PPO)):
     sys.exit(f"give one run name or one per seed ({len(PPO)}), got {NAMES}")

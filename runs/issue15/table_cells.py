@@ -47,3 +47,11 @@ def arm_rows(arms: list, metrics: list, seeds: list, compare: bool, extra=None):
             more = [] if extra is None else extra(Path(str(run).format(s=s)))
             yield (f"| {s} | {name} | {test.get('tested')} | {sr} | "
                    + " | ".join([f"{cell(p, k)} {m}".strip() for (k, _), m in zip(metrics, marks)] + more) + " |")
+
+
+def split_tag(args: list) -> tuple:
+    """``--tag TAG`` out of a recipe's arguments: (TAG or "", the other arguments in order)."""
+    if "--tag" not in args:
+        return "", list(args)
+    i = args.index("--tag")
+    return args[i + 1], args[:i] + args[i + 2:]

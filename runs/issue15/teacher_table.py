@@ -20,7 +20,7 @@ ARMS = ([("PPO stage", O / "accept/navidiff/seed{s}/pretrain", O / "accept_pref/
         + [(t, O / f"rlhf_ppo/ppo_teacher_{t}/seed{{s}}", O / f"rlhf_ppo_pref/seed{{s}}/ppo_teacher_{t}") for t in TEACHERS])
 METRICS = [("preference_cost", "-"), ("distance_compliance", "+"), ("speed_error", "-"), ("side_compliance", "+"),
            ("success_rate", "+")]
-ROUND = ["rlhf_teacher_accuracy", "rlhf_oracle_agreement", "rlhf_env_agreement"]
+ROUND = ["rlhf_teacher_accuracy", "rlhf_oracle_agreement", "rlhf_env_agreement", "rlhf_success_share", "rlhf_collision_share"]
 
 
 def last_round(run: Path) -> list[str]:
@@ -33,8 +33,10 @@ def last_round(run: Path) -> list[str]:
     return [f"{float(rows[-1][k]):.3f}" if rows and rows[-1].get(k) else "" for k in ROUND]
 
 
-print("| seed | teacher | tested | SR 5 / 10 / 15 (test) | " + " | ".join(f"{k} (drawn prefs, 10 humans)" for k, _ in METRICS)
-      + " | labels right | oracle agreement | env reward alone |")
-print("|---" * (7 + len(METRICS)) + "|")
-for row in arm_rows(ARMS, METRICS, sys.argv[1:] or ["0"], compare=True, extra=last_round):
-    print(row)
+if __name__ == "__main__":
+    print("| seed | teacher | tested | SR 5 / 10 / 15 (test) | "
+          + " | ".join(f"{k} (drawn prefs, 10 humans)" for k, _ in METRICS)
+          + " | labels right | oracle agreement | env reward alone | success share | collision share |")
+    print("|---" * (9 + len(METRICS)) + "|")
+    for row in arm_rows(ARMS, METRICS, sys.argv[1:] or ["0"], compare=True, extra=last_round):
+        print(row)
