@@ -44,7 +44,7 @@ def worker(args: argparse.Namespace) -> dict:
     """One configuration in this process; returns the JSON record."""
     import torch
 
-    from navidiff.envs.factory import make_env_config
+    from navidiff.envs.factory import apply_threads, make_env_config
     from navidiff.models.factory import make_eps_aux_loss
     from navidiff.objectives.ppo import frames_per_batch
     from navidiff.train.loop import make_models, make_train_env
@@ -55,7 +55,7 @@ def worker(args: argparse.Namespace) -> dict:
         overrides.append(f"algo.rollout_steps={args.rollout_steps}")
     overrides += args.override
     cfg = make_env_config(overrides)
-    torch.set_num_threads(int(cfg.threads))
+    apply_threads(cfg)  # as the training recipes
     torch.manual_seed(int(cfg.seed))
     env = make_train_env(cfg)
     actor, critic = make_models(cfg, env)

@@ -7,7 +7,7 @@ from typing import Iterator
 import pytest
 import torch
 
-from navidiff.models.diffusion import EpsNet, LeapfrogHead, LinearBetaSchedule
+from navidiff.models.diffusion import EpsNet, LeapfrogHead, LinearBetaSchedule, _linear_no_bias
 
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -193,15 +193,61 @@ def test_bad_constructor_values_name_the_field(field: str, kwargs: dict) -> None
         LeapfrogHead(**{"feat_dim": 8, "cond_dim": 3, **kwargs})
 
 
-def test_prepared_step_equals_the_full_context_forward() -> None:
-    """`EpsNet.step` (robot_feat and I_C projected once per pass, the step embedding as a vector) == `forward`."""
+def _random_head_and_inputs(seed: int, requires_grad: bool = False):
+    """A float64 head with non-trivial denoiser weights, and feat (5, 16), cond (5, 35), x (5, 6, 2) drawn from ``seed``."""
     torch.manual_seed(0)
     head = LeapfrogHead(16, 35, hidden=32, candidates=6).double()
     with torch.no_grad():
         for prm in head.eps_net.parameters():
             prm.normal_(std=0.3)
-    g = torch.Generator().manual_seed(1)
-    feat, cond, x = (torch.randn(*s, generator=g, dtype=torch.float64) for s in ((5, 16), (5, 35), (5, 6, 2)))
+    g = torch.Generator().manual_seed(seed)
+    inputs = [torch.randn(*s, generator=g, dtype=torch.float64, requires_grad=requires_grad)
+              for s in ((5, 16), (5, 35), (5, 6, 2))]
+    return head, g, *inputs
+
+
+def test_prepared_step_equals_the_full_context_forward() -> None:
+    """`EpsNet.step` (robot_feat and I_C projected once per pass, the step embedding as a vector) == `forward`."""
+    head, _, feat, cond, x = _random_head_and_inputs(1)
     base = head.eps_net.base_context(feat, cond)
     for t in (0, 3, 99):
         torch.testing.assert_close(head.eps_net.step(x, t, base), head.eps_net(x, t, feat, cond), rtol=1e-12, atol=1e-12)
+
+
+def test_prepared_step_backward_equals_the_full_context_forward() -> None:
+    """The denoising pass through `EpsNet.step` (bias folded into the shift, addcmul, the narrow-input product's
+    own backward) gives the gradients of the plain `forward` for every parameter and input (float64)."""
+    head, g, feat, cond, x = _random_head_and_inputs(2, requires_grad=True)
+    weights = torch.randn(5, 6, 2, generator=g, dtype=torch.float64)
+
+    def run(fast: bool) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        head.zero_grad()
+        base = head.eps_net.base_context(feat, cond)
+        y = x
+        for t in reversed(range(head.leap)):
+            eps = head.eps_net.step(y, t, base) if fast else head.eps_net(y, t, feat, cond)
+            y = head.schedule.p_sample(y, t, eps)
+        inputs = [feat, cond, x, *head.eps_net.parameters()]
+        return y, list(torch.autograd.grad((y * weights).sum(), inputs))
+
+    (y_fast, g_fast), (y_ref, g_ref) = run(True), run(False)
+    torch.testing.assert_close(y_fast, y_ref, rtol=1e-12, atol=1e-12)
+    for a, b in zip(g_fast, g_ref):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+    assert all(v.abs().sum() > 0 for v in g_fast)  # every parameter and input takes a gradient
+
+
+def test_narrow_input_linear_gradients_equal_autograd_of_the_product() -> None:
+    g = torch.Generator().manual_seed(4)
+    x = torch.randn(7, 3, 2, generator=g, dtype=torch.float64, requires_grad=True)
+    w = torch.randn(5, 2, generator=g, dtype=torch.float64, requires_grad=True)
+    dy = torch.randn(7, 3, 5, generator=g, dtype=torch.float64)
+    out = _linear_no_bias(x, w)
+    assert "NarrowInputLinear" in type(out.grad_fn.next_functions[0][0]).__name__  # (its output reshaped)
+    got = torch.autograd.grad(out, (x, w), dy)
+    want = torch.autograd.grad(torch.nn.functional.linear(x, w), (x, w), dy)
+    torch.testing.assert_close(out, torch.nn.functional.linear(x, w), rtol=1e-14, atol=1e-14)
+    for a, b in zip(got, want):
+        torch.testing.assert_close(a, b, rtol=1e-13, atol=1e-13)
+    with torch.no_grad():  # inference: the plain product, nothing recorded
+        assert _linear_no_bias(x, w).grad_fn is None

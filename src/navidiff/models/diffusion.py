@@ -90,6 +90,32 @@ def time_embedding(t: Tensor, dim: int) -> Tensor:
     return torch.cat([angles.sin(), angles.cos()], dim=-1)
 
 
+class _NarrowInputLinear(torch.autograd.Function):
+    """``x @ w^T`` for an input of a few features (x (N, i), w (o, i), i = the action's 2 dims) whose backward forms
+    its two products as 2-row results, ``w^T dy^T`` and ``x^T dy``, instead of autograd's 2-column ``dy w`` and
+    ``dy^T x``: the same sums, which the CPU BLAS runs 3-10x faster in this shape (docs/training.md § Speed)."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor, w: Tensor) -> Tensor:
+        ctx.save_for_backward(x, w)
+        return x @ w.t()
+
+    @staticmethod
+    def backward(ctx, dy: Tensor) -> tuple[Tensor | None, Tensor | None]:
+        x, w = ctx.saved_tensors
+        dx = (w.t() @ dy.t()).t() if ctx.needs_input_grad[0] else None
+        dw = (x.t() @ dy).t() if ctx.needs_input_grad[1] else None
+        return dx, dw
+
+
+def _linear_no_bias(x: Tensor, weight: Tensor) -> Tensor:
+    """``x @ weight^T`` over the last dim of x (*b, i); inputs of at most 4 features take `_NarrowInputLinear`
+    where autograd records (the plain product otherwise: inference, export)."""
+    if weight.shape[1] > 4 or not torch.is_grad_enabled() or not (x.requires_grad or weight.requires_grad):
+        return F.linear(x, weight)
+    return _NarrowInputLinear.apply(x.reshape(-1, x.shape[-1]), weight).unflatten(0, x.shape[:-1])
+
+
 class ConcatSquashLinear(nn.Module):
     """``Linear(x) * sigmoid(W_g ctx) + W_b ctx``: x (*b, K, i), ctx (*b, 1, c) -> (*b, K, o)."""
 
@@ -162,11 +188,15 @@ class EpsNet(nn.Module):
 
     def step(self, x: Tensor, t: int, base: Tensor) -> Tensor:
         """`forward` at an integer step t shared by the batch, from `base_context` (computed once per
-        denoising pass; the step embedding enters each layer as one vector product): the same numbers."""
+        denoising pass; the step embedding enters each layer as one vector product): the same numbers to
+        float rounding. Each layer's bias goes into its (B, 1, o) shift, ``(x W^T + b) g + s = x W^T g + (b g + s)``,
+        so the (B, K, o) activations take one product and one fused multiply-add (``addcmul``) instead of
+        a bias copy, a product and a sum."""
         emb = time_embedding(torch.tensor(t, device=x.device), self.time_embed).to(x.dtype)
         for k, layer in enumerate(self.layers):
             gate, shift = layer.split_context(base, emb)
-            x = layer.layer(x) * torch.sigmoid(gate) + shift
+            gate = torch.sigmoid(gate)
+            x = torch.addcmul(torch.addcmul(shift, gate, layer.layer.bias), _linear_no_bias(x, layer.layer.weight), gate)
             if k < len(self.layers) - 1:
                 x = F.silu(x)
         return x
