@@ -92,6 +92,8 @@ model:
     max_scale: null
     loc_bound: 3.0
     default_interaction_type: deterministic
+    side_mirror: false
+    canonical_side: 1
   ph:
     _target_: navidiff.models.factory.make_no_ph
   critic:
@@ -175,6 +177,8 @@ eval:
   - 0
   - 1.0
   allow_config_mismatch: false
+  speed_cap: null
+  select: null
   preferences: default
   preference_grid:
     humans:
@@ -194,6 +198,27 @@ eval:
     default_distance: 0.25
 output_dir: outputs/issue16
 action_frame: robot
+speed_cap: none
+select:
+  mode: none
+  horizon: 3.0
+  rotations:
+  - -1.2
+  - -0.9
+  - -0.6
+  - -0.3
+  - 0.3
+  - 0.6
+  - 0.9
+  - 1.2
+  scales:
+  - 1.0
+  side_radius: 2.0
+  w_side: 1.0
+  w_gap: 2.0
+  w_collision: 10.0
+  w_deviation: 0.01
+side_habit_episodes: 0
 experiment_name: sarl_value_mc_to_crowdnav
 run_dir: ${output_dir}/${experiment_name}/seed${seed}
 train:
