@@ -34,37 +34,62 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any, NamedTuple
 
 from navidiff.machine import cpu_model
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-def worker(args: argparse.Namespace) -> dict:
-    """One configuration in this process; returns the JSON record."""
+class Stage(NamedTuple):
+    """What `build_stage` builds; aux is the diffusion actor's epsilon loss (or None), fpb the frames per batch."""
+
+    cfg: Any
+    env: Any
+    actor: Any
+    critic: Any
+    loss: Any
+    gae: Any
+    optim: Any
+    aux: Any
+    fpb: int
+    collector: Any
+
+
+def build_stage(overrides: list[str], batches: int) -> Stage:
+    """The PPO run of ``overrides`` as ``run_ppo`` builds it: threads set (`apply_threads`), torch seeded, env,
+    models, loss, optimizer, and a collector of ``batches`` batches."""
     import torch
 
     from navidiff.envs.factory import apply_threads, make_env_config
     from navidiff.models.factory import make_eps_aux_loss
     from navidiff.objectives.ppo import frames_per_batch
     from navidiff.train.loop import make_models, make_train_env
-    from navidiff.train.on_policy import make_collector, make_loss, make_optimizer, update
+    from navidiff.train.on_policy import make_collector, make_loss, make_optimizer
 
-    overrides = [f"experiment={args.experiment}", f"algo.num_envs={args.num_envs}", f"threads={args.threads}"]
-    if args.rollout_steps:
-        overrides.append(f"algo.rollout_steps={args.rollout_steps}")
-    overrides += args.override
     cfg = make_env_config(overrides)
     apply_threads(cfg)  # as the training recipes
     torch.manual_seed(int(cfg.seed))
     env = make_train_env(cfg)
     actor, critic = make_models(cfg, env)
     loss, gae = make_loss(cfg, actor, critic)
-    optim = make_optimizer(cfg.algo, loss)
-    aux = make_eps_aux_loss(actor)
     fpb = frames_per_batch(cfg.algo)
+    return Stage(cfg, env, actor, critic, loss, gae, make_optimizer(cfg.algo, loss), make_eps_aux_loss(actor), fpb,
+                 make_collector(env, actor, cfg.algo, batches * fpb))
+
+
+def worker(args: argparse.Namespace) -> dict:
+    """One configuration in this process; returns the JSON record."""
+    import torch
+
+    from navidiff.train.on_policy import update
+
+    overrides = [f"experiment={args.experiment}", f"algo.num_envs={args.num_envs}", f"threads={args.threads}"]
+    if args.rollout_steps:
+        overrides.append(f"algo.rollout_steps={args.rollout_steps}")
+    overrides += args.override
     n = args.warmup + args.iterations
-    collector = make_collector(env, actor, cfg.algo, (n + int(args.profile)) * fpb)
+    cfg, _, actor, critic, loss, gae, optim, aux, fpb, collector = build_stage(overrides, n + int(args.profile))
     gen = torch.Generator().manual_seed(0)
     t_col = t_upd = 0.0
     batches = iter(collector)

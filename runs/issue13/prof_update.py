@@ -11,26 +11,15 @@ from pathlib import Path
 import torch
 from torch.profiler import ProfilerActivity, profile
 
-from navidiff.envs.factory import apply_threads, make_env_config
-from navidiff.models.factory import make_eps_aux_loss
-from navidiff.objectives.ppo import frames_per_batch
-from navidiff.train.loop import make_models, make_train_env
-from navidiff.train.on_policy import make_collector, make_loss, make_optimizer, update
+from navidiff.train.on_policy import update
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "recipes"))
-from bench_train import stage_overrides  # noqa: E402  (the benchmark's own PPO-stage overrides)
+from bench_train import build_stage, stage_overrides  # noqa: E402  (the benchmark's own set-up and stage overrides)
 
-cfg = make_env_config(["experiment=navidiff", "algo.num_envs=64", "algo.rollout_steps=25", "threads=1",
-                       *stage_overrides(REPO, "navidiff", "pretrain"), *sys.argv[1:]])
-apply_threads(cfg)
-torch.manual_seed(0)
-env = make_train_env(cfg)
-actor, critic = make_models(cfg, env)
-loss, gae = make_loss(cfg, actor, critic)
-optim = make_optimizer(cfg.algo, loss)
-aux = make_eps_aux_loss(actor)
-collector = make_collector(env, actor, cfg.algo, 4 * frames_per_batch(cfg.algo))
+cfg, _, _, _, loss, gae, optim, aux, _, collector = build_stage(
+    ["experiment=navidiff", "algo.num_envs=64", "algo.rollout_steps=25", "threads=1",
+     *stage_overrides(REPO, "navidiff", "pretrain"), *sys.argv[1:]], 4)
 gen = torch.Generator().manual_seed(0)
 batches = iter(collector)
 update(next(batches), loss, gae, optim, cfg.algo, gen, aux)
