@@ -12,6 +12,9 @@ draws Fig. 3 for one human count: success / collision / timeout rate and social 
 into Table P, method x preference -> compliance and success (navidiff.eval.preferences), and its figure.
 
     python recipes/table.py outputs/tableP/* --table-p outputs/tableP/table_p.md --figure-p outputs/tableP/table_p.png
+
+``--paper FILE`` also writes the rows beside the paper's Table I (navidiff.eval.paper): each cell navidiff's
+figure, the paper's for the row's method and their difference.
 """
 from __future__ import annotations
 
@@ -20,6 +23,7 @@ import json
 import sys
 from pathlib import Path
 
+from navidiff.eval.paper import paper_markdown
 from navidiff.eval.preferences import plot_table_p, table_p_markdown
 from navidiff.eval.render import bar_chart
 from navidiff.eval.report import load_results, merge_by_policy, table_markdown
@@ -33,6 +37,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--chart-humans", type=int, default=10,
                    help="the human count Fig. 3 shows (default 10, the training setting)")
     p.add_argument("--partial", action="store_true", help="skip run folders without metrics.json (still running)")
+    p.add_argument("--paper", type=Path, default=None, help="also write the rows beside the paper's Table I here")
     p.add_argument("--table-p", type=Path, default=None, help="also write Table P (from preferences.json) here")
     p.add_argument("--figure-p", type=Path, default=None, help="also draw Table P's figure (a PNG) here")
     p.add_argument("--p-humans", type=int, default=None, help="the human count of Table P (default: the runs' first)")
@@ -47,6 +52,10 @@ def main(argv: list[str] | None = None) -> None:
     print(table)
     if a.out is not None:
         a.out.write_text(table)
+    if a.paper is not None:
+        a.paper.parent.mkdir(parents=True, exist_ok=True)
+        a.paper.write_text(paper_markdown(results))
+        print(f"beside the paper: {a.paper}")
     if a.chart is not None:
         h = str(a.chart_humans)
         merged = merge_by_policy(results)

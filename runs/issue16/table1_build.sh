@@ -5,7 +5,8 @@
 # when their metrics.json exists). --partial: run folders without metrics.json yet are left out, so the table can be
 # built while the sweep is still running. Run from the repository root; PY picks the interpreter.
 #   bash runs/issue16/table1_build.sh
-# Out: outputs/table1_converged/{table.md,fig3.png,curves.png,curves.csv} (NaviSTAR's setting: trained at 10 humans,
+# Out: outputs/table1_converged/{table.md,table_paper.md,fig3.png,curves.png,curves.csv} (table_paper.md: each row beside
+# the paper's Table I) (NaviSTAR's setting: trained at 10 humans,
 # tested at 5 / 10 / 15) and outputs/issue16/table_crowdnav.md (the value rows at CrowdNav's setting, env=crowdnav,
 # 5 humans: another env, so another table)).
 cd "$(dirname "$0")/../.."
@@ -33,7 +34,7 @@ for run in $OUT/navidiff/seed*; do
 done
 $PY recipes/table.py $OUT/*/seed* $OUT/navidiff/seed*/pretrain outputs/table1_converged_noselect/navidiff/seed* \
   outputs/issue16/*_value_mc_to/seed* --partial \
-  --out $OUT/table.md --chart $OUT/fig3.png
+  --out $OUT/table.md --chart $OUT/fig3.png --paper $OUT/table_paper.md
 trained=()
 for run in $OUT/*/seed* outputs/issue16/*_value_mc_to/seed*; do  # finished trained runs only
   [ -f $run/train.csv ] && [ -f $run/metrics.json ] && trained+=("$run")

@@ -80,14 +80,22 @@ def merge_by_policy(results: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
     return sorted(merged.values(), key=lambda m: table1_rank(m["policy"]))  # stable: others keep their order
 
 
-def table1_rank(policy: str) -> float:
-    """A row's place in Table I: a method of `TABLE1_ORDER` at its index; a variant named after one
-    (``<method>_...`` or ``<method> (...)``, e.g. ``orca_margin0``, ``sarl_value_mc_to``, ``navidiff (pre-training)``)
-    right after its method (the longest such name); any other policy after all of them."""
+def table1_method(policy: str) -> str | None:
+    """The method of `TABLE1_ORDER` a row is, or is a variant of (``<method>_...`` or ``<method> (...)``, e.g.
+    ``orca_margin0``, ``sarl_value_mc_to``, ``navidiff (pre-training)``: the longest such name); None for another."""
     if policy in TABLE1_ORDER:
-        return float(TABLE1_ORDER.index(policy))
-    bases = [i for i, name in enumerate(TABLE1_ORDER) if policy.startswith((f"{name}_", f"{name} ("))]
-    return max(bases, key=lambda i: len(TABLE1_ORDER[i])) + 0.5 if bases else float(len(TABLE1_ORDER))
+        return policy
+    bases = [name for name in TABLE1_ORDER if policy.startswith((f"{name}_", f"{name} ("))]
+    return max(bases, key=len) if bases else None
+
+
+def table1_rank(policy: str) -> float:
+    """A row's place in Table I: a method of `TABLE1_ORDER` at its index; a variant of one (`table1_method`)
+    right after its method; any other policy after all of them."""
+    method = table1_method(policy)
+    if method is None:
+        return float(len(TABLE1_ORDER))
+    return TABLE1_ORDER.index(method) + (0.0 if method == policy else 0.5)
 
 
 def table_markdown(results: Iterable[dict[str, Any]]) -> str:
