@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# Copies the record files (config.yaml metrics.json table.md train.csv; a pretrain/ stage's too) of every finished run
+# of the converged Table I (outputs/table1_converged, outputs/table1_converged_noselect, outputs/issue16/*_value_mc_to*)
+# into runs/issue16/, the same relative paths; existing records are refreshed. Run from the repository root.
+cd "$(dirname "$0")/../.."
+shopt -s nullglob
+for run in outputs/table1_converged/*/seed* outputs/table1_converged_noselect/*/seed* outputs/issue16/*_value_mc_to*/seed*; do
+  [ -f $run/metrics.json ] || continue
+  rel=${run#outputs/}; rel=${rel#issue16/}
+  for dir in $run $run/pretrain; do
+    [ -f $dir/metrics.json ] || continue
+    dest=runs/issue16/$rel${dir#$run}
+    mkdir -p $dest
+    for f in config.yaml metrics.json table.md train.csv; do [ -f $dir/$f ] && cp $dir/$f $dest/; done
+  done
+done
