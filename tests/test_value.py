@@ -206,8 +206,10 @@ def _event(cfg, i: int) -> int:
     return int(demos._rollout(demo, i, 1, "cpu")[1][0])
 
 
-def test_imitation_reduces_the_value_loss(tmp_path) -> None:
+@pytest.mark.parametrize("optimizer, lr", [("sgd", 0.01), ("adam", 0.001)])  # CrowdNav's; RGL's code's
+def test_imitation_reduces_the_value_loss(tmp_path, optimizer: str, lr: float) -> None:
     cfg = _demo_cfg(tmp_path)
+    cfg.algo.optimizer = optimizer
     data, _ = demos.load_or_make_demonstrations(cfg, tmp_path, 4)
     torch.manual_seed(0)
     net = make_value_network(cfg.model, to_env_config(cfg.env), [])
@@ -215,8 +217,10 @@ def test_imitation_reduces_the_value_loss(tmp_path) -> None:
     mem.extend(data)
     with torch.no_grad():
         before = float(value_loss(net, mem.contents()))
-    losses = fit_epochs(net, make_value_optimizer(cfg.algo, net.parameters(), 0.01), mem, 20, 16,
-                        torch.Generator().manual_seed(0))
+    optim = make_value_optimizer(cfg.algo, net.parameters(), lr)
+    assert type(optim) is {"sgd": torch.optim.SGD, "adam": torch.optim.Adam}[optimizer]
+    assert optim.param_groups[0]["lr"] == lr and optim.param_groups[0].get("momentum", 0.9) == 0.9
+    losses = fit_epochs(net, optim, mem, 20, 16, torch.Generator().manual_seed(0))
     with torch.no_grad():
         after = float(value_loss(net, mem.contents()))
     assert len(losses) == 20 and after < 0.5 * before and losses[-1] < losses[0]
@@ -364,6 +368,7 @@ def _td(robot, agents, mask, static):
     ("algo.pair_pooling=max", "algo.pair_pooling='max'", "nearest, min"),
     ("algo.pair_pooling=min", "algo.pair_pooling='min'", "model/encoder=cadrl only"),
     ("algo.train_humans=0", "algo.train_humans=0", "an integer >= 1"),
+    ("algo.optimizer=rmsprop", "algo.optimizer='rmsprop'", "sgd (CrowdNav), adam (RGL's code)"),
     ("env.robot.max_angular_speed=1.0", "env.robot.max_angular_speed=1.0", ">= that"),
 ])
 def test_bad_values_fail_at_start_up(tmp_path, override: str, field: str, allowed: str) -> None:

@@ -9,7 +9,7 @@
 * `ValueMemory`: CrowdNav's ``ReplayMemory`` (capacity, oldest overwritten first) of
   (observation, ``value_target``) pairs, shared by both phases.
 * `fit_epochs` (IL: passes over the whole memory) and `fit_batches` (RL: random batches): MSE loss,
-  SGD with momentum (`make_value_optimizer`).
+  SGD with momentum, or Adam (`make_value_optimizer`, ``algo.optimizer``).
 """
 from __future__ import annotations
 
@@ -146,8 +146,11 @@ def fit_batches(net: nn.Module, optim: torch.optim.Optimizer, memory: ValueMemor
     return sum(losses) / len(losses) if losses else math.nan
 
 
-def make_value_optimizer(algo: DictConfig, params: Iterable[nn.Parameter], lr: float) -> torch.optim.SGD:
-    """CrowdNav's optimizer: SGD with ``algo.momentum`` at ``lr`` (il_learning_rate, then rl_learning_rate)."""
+def make_value_optimizer(algo: DictConfig, params: Iterable[nn.Parameter], lr: float) -> torch.optim.Optimizer:
+    """The optimizer of ``algo.optimizer`` at ``lr`` (il_learning_rate, then rl_learning_rate): ``sgd``, CrowdNav's
+    SGD with ``algo.momentum``, or ``adam``, RelationalGraphLearning's Adam (torch's default betas and eps)."""
+    if algo.get("optimizer", "sgd") == "adam":
+        return torch.optim.Adam(params, lr=float(lr))
     return torch.optim.SGD(params, lr=float(lr), momentum=float(algo.momentum))
 
 
@@ -178,6 +181,8 @@ def check_value_algo(algo: DictConfig) -> None:
     v = algo.get("il_safety_space")
     if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
         raise ValueError(f"algo.il_safety_space={v!r}: must be a number >= 0 (m)")
+    if algo.get("optimizer", "sgd") not in ("sgd", "adam"):
+        raise ValueError(f"algo.optimizer={algo.get('optimizer')!r}: allowed: sgd (CrowdNav), adam (RGL's code)")
     if algo.get("rl_target") not in ("td", "mc"):
         raise ValueError(f"algo.rl_target={algo.get('rl_target')!r}: allowed: td (CrowdNav), mc")
     for name in ("bootstrap_terminal", "store_timeouts"):
