@@ -5,10 +5,10 @@
 # when their metrics.json exists). --partial: run folders without metrics.json yet are left out, so the table can be
 # built while the sweep is still running. Run from the repository root; PY picks the interpreter.
 #   bash runs/issue16/table1_build.sh
-# Out: outputs/table1_converged/{table.md,table_paper.md,fig3.png,curves.png,curves.csv} (table_paper.md: each row beside
-# the paper's Table I) (NaviSTAR's setting: trained at 10 humans,
-# tested at 5 / 10 / 15) and outputs/issue16/table_crowdnav.md (the value rows at CrowdNav's setting, env=crowdnav,
-# 5 humans: another env, so another table)).
+# Out: outputs/table1_converged/{table.md,table_paper.md,fig3.png,curves.png,curves.csv} (NaviSTAR's setting: trained
+# at 10 humans, tested at 5 / 10 / 15; table_paper.md: each row beside the paper's Table I) and
+# outputs/issue16/table_crowdnav.md (the value rows at CrowdNav's setting, env=crowdnav, 5 humans: another env, so
+# another table).
 cd "$(dirname "$0")/../.."
 export WANDB_MODE=offline
 PY=${PY:-.venv/bin/python}
