@@ -211,15 +211,15 @@ def test_sarl_with_one_human_pools_its_embedding() -> None:
 
 
 def test_rgl_without_agents_is_a_robot_only_graph() -> None:
-    enc: RGLEncoder = _make("rgl")
     x = _inputs()
     x[2] = torch.zeros_like(x[2])
-    h = enc.robot_mlp(x[0][:, -1])
-    for layer in enc.gcn:
-        h = torch.relu(layer(h))
-    torch.testing.assert_close(enc(*x)[1], h)
-    skip = _make("rgl", skip=True)
-    assert not torch.allclose(skip(*_inputs())[1], enc(*_inputs())[1])
+    for skip in (True, False):  # RGL's code (the default) and H' = ReLU(A H W) alone
+        enc: RGLEncoder = _make("rgl", skip=skip)
+        h = enc.robot_mlp(x[0][:, -1])
+        for layer in enc.gcn:
+            h = torch.relu(layer(h)) + (h if skip else 0.0)
+        torch.testing.assert_close(enc(*x)[1], h)
+    assert _make("rgl").skip and not torch.allclose(_make("rgl")(*_inputs())[1], enc(*_inputs())[1])
 
 
 def test_dsrnn_one_step_without_agents() -> None:

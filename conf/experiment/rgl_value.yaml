@@ -22,7 +22,7 @@ model:  # RGL's graph (RelationalGraphLearning crowd_nav/configs/icra_benchmark/
     d_model: 32  # X_dim
     hidden: 64  # wr_dims / wh_dims 64, 32
     layers: 2  # num_layer
-    skip: true  # configs/icra_benchmark/rgl.py gcn.skip_connection = True: H' = ReLU(A H W) + H
+    skip: true  # configs/icra_benchmark/rgl.py gcn.skip_connection = True: H' = ReLU(A H W) + H (the encoder's default too)
 algo:  # RelationalGraphLearning's training values (configs/icra_benchmark/config.py) where they differ from CrowdNav's (conf/algo/value.yaml)
   value_hidden: [150, 100, 100]  # RGL's planning_dims 150, 100, 100, 1: the value MLP on the robot node's feature
   optimizer: adam  # trainer.optimizer = 'Adam' (CrowdNav: SGD with momentum 0.9)

@@ -154,12 +154,12 @@ class RGLEncoder(nn.Module):
     Newest frame only. Node features ``X`` (B, N+1, d): robot MLP on ``robot_rc``, human MLP on
     ``[agents_rc, is_static]``; relation matrix ``A = softmax_rows(X W_a X^T)`` over real nodes
     (RGL's embedded-Gaussian similarity; the robot is always real, so no row is empty), computed
-    once; ``layers`` graph convolutions ``H' = ReLU(A H W_l)`` (``+ H`` if ``skip``) from ``H = X``.
+    once; ``layers`` graph convolutions ``H' = ReLU(A H W_l)`` (``+ H`` if ``skip``, RGL's code and the default) from ``H = X``.
     ``agent_feat`` = the last ``H`` with padded rows 0; ``robot_feat`` = its robot row.
     """
 
     def __init__(self, n_agents: int, robot_dim: int, agent_dim: int, history: int, d_model: int = 32,
-                 hidden: int = 64, layers: int = 2, skip: bool = False) -> None:
+                 hidden: int = 64, layers: int = 2, skip: bool = True) -> None:
         super().__init__()
         self.n_agents, self.history, self.d_model, self.skip = n_agents, history, d_model, bool(skip)
         self.robot_mlp = mlp([robot_dim, hidden, d_model], last_relu=True)
@@ -263,7 +263,7 @@ def make_sarl_encoder(*, n_agents: int, robot_dim: int, agent_dim: int, history:
 
 
 def make_rgl_encoder(*, n_agents: int, robot_dim: int, agent_dim: int, history: int, d_model: int = 32,
-                     hidden: int = 64, layers: int = 2, skip: bool = False) -> RGLEncoder:
+                     hidden: int = 64, layers: int = 2, skip: bool = True) -> RGLEncoder:
     """`RGLEncoder` (``model/encoder=rgl``) on the newest frame."""
     _check_sizes("encoder(rgl)", d_model=d_model, hidden=hidden, layers=layers)
     return RGLEncoder(n_agents, robot_dim, agent_dim, history, d_model, hidden, layers, skip)
