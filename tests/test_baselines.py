@@ -257,6 +257,7 @@ def test_factory_actor_and_critic_on_tiny_env(name: str, history: int) -> None:
     enc = actor.module[0].module[0].module.encoder
     obs = [td.get(k) for k in actor.module[0].module[0].in_keys]
     assert enc(*obs)[0].shape == (4, n + 1, d)
+    assert name != "rgl" or enc.skip  # model/encoder=rgl builds RGL's code's skip connections (docs/baselines.md)
     assert env.action_spec.is_in(td[keys.ACTION]) and td[keys.STATE_VALUE].shape == (4, 1)
     assert torch.isfinite(td[keys.ACTION_LOG_PROB]).all()
 

@@ -219,7 +219,8 @@ def test_imitation_reduces_the_value_loss(tmp_path, optimizer: str, lr: float) -
         before = float(value_loss(net, mem.contents()))
     optim = make_value_optimizer(cfg.algo, net.parameters(), lr)
     assert type(optim) is {"sgd": torch.optim.SGD, "adam": torch.optim.Adam}[optimizer]
-    assert optim.param_groups[0]["lr"] == lr and optim.param_groups[0].get("momentum", 0.9) == 0.9
+    group = optim.param_groups[0]
+    assert group["lr"] == lr and (group["momentum"] == 0.9 if optimizer == "sgd" else "momentum" not in group)
     losses = fit_epochs(net, optim, mem, 20, 16, torch.Generator().manual_seed(0))
     with torch.no_grad():
         after = float(value_loss(net, mem.contents()))
