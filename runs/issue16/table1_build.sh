@@ -7,8 +7,8 @@
 #   bash runs/issue16/table1_build.sh
 # Out: outputs/table1_converged/{table.md,table_paper.md,fig3.png,curves.png,curves.csv} (NaviSTAR's setting: trained
 # at 10 humans, tested at 5 / 10 / 15; table_paper.md: each row beside the paper's Table I) and
-# outputs/issue16/table_crowdnav.md (the value rows at CrowdNav's setting, env=crowdnav, 5 humans: another env, so
-# another table).
+# outputs/issue16/table_crowdnav.md (CrowdNav's setting, env=crowdnav, 5 humans: another env, so another table: its
+# ORCA robot, the PPO rows of table1_runs.sh's :crowdnav jobs and the value rows).
 cd "$(dirname "$0")/../.."
 export WANDB_MODE=offline
 PY=${PY:-.venv/bin/python}
@@ -40,5 +40,10 @@ for run in $OUT/*/seed* outputs/issue16/*_value_mc_to/seed*; do  # finished trai
   [ -f $run/train.csv ] && [ -f $run/metrics.json ] && trained+=("$run")
 done
 $PY recipes/curves.py "${trained[@]}" --out $OUT/curves.png
-runs=(outputs/issue16/*_value_mc_to_crowdnav/seed*)
-[ ${#runs[@]} -gt 0 ] && $PY recipes/table.py "${runs[@]}" --partial --out outputs/issue16/table_crowdnav.md
+# CrowdNav's setting (env=crowdnav, 5 humans, tested at 5): its ORCA robot (margin 0, the env's), the PPO rows
+# (table1_runs.sh jobs method:seed:crowdnav) and the value rows
+name=orca_crowdnav; out=outputs/issue16/$name/seed0
+[ -f $out/metrics.json ] || $PY recipes/evaluate.py policy=orca env=crowdnav env.num_humans=5 'eval.humans=[5]' \
+  'eval.render_episodes=[]' threads=1 hydra.run.dir=$out
+runs=(outputs/issue16/orca_crowdnav/seed0 outputs/issue16/*_ppo_crowdnav/seed* outputs/issue16/*_value_mc_to_crowdnav/seed*)
+$PY recipes/table.py "${runs[@]}" --partial --out outputs/issue16/table_crowdnav.md
