@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # Copies the record files (config.yaml metrics.json table.md train.csv; a pretrain/ stage's too) of every finished run
-# of the converged Table I (outputs/table1_converged, outputs/table1_converged_noselect, outputs/issue16/*_value_mc_to*)
+# of the converged Table I (outputs/table1_converged, outputs/table1_converged_noselect, outputs/issue16/*_value_mc_to*,
+# and CrowdNav's setting: outputs/issue16/*_ppo_crowdnav, orca_crowdnav)
 # into runs/issue16/, the same relative paths; existing records are refreshed. Run from the repository root.
 cd "$(dirname "$0")/../.."
 shopt -s nullglob
-for run in outputs/table1_converged/*/seed* outputs/table1_converged_noselect/*/seed* outputs/issue16/*_value_mc_to*/seed*; do
+for run in outputs/table1_converged/*/seed* outputs/table1_converged_noselect/*/seed* outputs/issue16/*_value_mc_to*/seed* \
+    outputs/issue16/*_ppo_crowdnav/seed* outputs/issue16/orca_crowdnav/seed*; do
   [ -f $run/metrics.json ] || continue
   rel=${run#outputs/}; rel=${rel#issue16/}
   for dir in $run $run/pretrain; do
