@@ -210,3 +210,27 @@ def test_bench_env_compares_orca_backends_and_rvo2_in_one_run():
     for r in rows:
         assert r["env_steps_per_s"] > 0
         assert r["overrides"] == ["env.circle_radius=3.0"]
+
+
+def test_bench_value_projects_the_rl_phase_from_its_timings():
+    """One line per thread count; the projection is train_episodes x (collection per episode + train_batches
+    per episode x batch time), from the printed (rounded) figures."""
+    out = _run("recipes/bench_value.py", "--experiment", "sarl_value", "--threads", "1", "--fill", "1",
+               "--iterations", "1", "--batches", "3", "--override", "env=tiny", "env.num_humans=3", "algo.num_envs=4",
+               "algo.train_episodes=40", "algo.train_batches=5", "algo.batch_size=8")
+    lines = [json.loads(line) for line in out.stdout.strip().splitlines()]
+    assert len(lines) == 1 and "error" not in lines[0], lines
+    r = lines[0]
+    assert (r["experiment"], r["threads"], r["humans"], r["num_envs"], r["batch_size"]) == ("sarl_value", 1, 3, 4, 8)
+    assert r["episodes_timed"] >= 4 and r["memory_rows"] >= 8 and r["batches_timed"] == 3  # an iteration: 4 episodes
+    assert r["collect_s_per_episode"] > 0 and r["batch_ms"] > 0
+    assert abs(r["projected_rl_collect_s"] - 40 * r["collect_s_per_episode"]) <= 0.5 + 40 * 5e-6
+    assert abs(r["projected_rl_sgd_s"] - 40 * 5 * r["batch_ms"] / 1000) <= 0.5 + 200 * 5e-7
+    assert abs(r["projected_rl_s"] - r["projected_rl_collect_s"] - r["projected_rl_sgd_s"]) <= 1
+    assert r["cpu"] == cpu_model()
+
+
+def test_bench_value_rejects_a_count_below_one():
+    out = subprocess.run([sys.executable, "recipes/bench_value.py", "--threads", "1", "--fill", "0"], cwd=REPO,
+                         capture_output=True, text=True, timeout=60, env={"WANDB_MODE": "disabled", "PATH": "/usr/bin:/bin"})
+    assert out.returncode != 0 and "--fill=0: must be a positive integer" in out.stderr

@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# The inverse of copy_records.sh: puts the committed records of finished runs (runs/issue16/<run>/seed<N>: config.yaml
+# metrics.json table.md train.csv, a pretrain/ stage's too) back under outputs/ where a fresh clone has none, so that
+# table1_runs.sh and value_runs.sh skip the runs already finished (they skip any run folder holding metrics.json) and
+# table1_build.sh builds the tables and curves from every finished run. Run folders already under outputs/ are left
+# as they are. A finished run's record holds no checkpoint: it can be tabulated, not resumed or re-evaluated. The
+# unfinished runs parked by park.sh (runs/issue16/parked/<run>: their checkpoints) are put back too, where outputs/ has
+# neither their checkpoint nor a finished run, so that the same table1_runs.sh job resumes them. Run from the
+# repository root:
+#   bash runs/issue16/restore_records.sh
+cd "$(dirname "$0")/../.."
+shopt -s nullglob
+for rec in runs/issue16/*/seed* runs/issue16/table1_converged/*/seed* runs/issue16/table1_converged_noselect/*/seed*; do  # finished
+  [ -f $rec/metrics.json ] || continue
+  rel=${rec#runs/issue16/}
+  case $rel in
+    table1_converged/*|table1_converged_noselect/*) out=outputs/$rel ;;
+    *) out=outputs/issue16/$rel ;;
+  esac
+  [ -f $out/metrics.json ] && continue
+  mkdir -p $out
+  cp -r $rec/. $out/
+  echo "restored $out"
+done
+for rec in runs/issue16/parked/*/seed* runs/issue16/parked/*/*/seed*; do
+  [ -f $rec/checkpoint.pt ] || [ -f $rec/pretrain/checkpoint.pt ] || continue
+  rel=${rec#runs/issue16/parked/}
+  case $rel in
+    table1_converged/*) out=outputs/$rel ;;
+    *) out=outputs/issue16/$rel ;;
+  esac
+  [ -f $out/metrics.json ] || [ -f $out/checkpoint.pt ] || [ -f $out/pretrain/checkpoint.pt ] && continue
+  mkdir -p $out
+  cp -r $rec/. $out/
+  echo "restored $out (parked, resumable)"
+done
