@@ -15,7 +15,7 @@ from navidiff.envs import make_env, make_env_config
 from navidiff.models import make_actor, make_critic
 from navidiff.models.baselines import (
     CADRLEncoder, DSRNNEncoder, RGLEncoder, SARLEncoder, make_cadrl_encoder, make_dsrnn_encoder, make_rgl_encoder,
-    make_sarl_encoder, masked_softmax,
+    make_sarl_encoder, masked_softmax, pair_mlp,
 )
 from navidiff.objectives.ppo import frames_per_batch
 from navidiff.train.loop import make_models, make_train_env
@@ -208,6 +208,31 @@ def test_sarl_with_one_human_pools_its_embedding() -> None:
     torch.testing.assert_close(r, enc.mlp3(torch.cat([x[0][:, -1], a[:, 1 + 3]], -1)), atol=1e-6, rtol=1e-6)
     x[2][..., 3] = False  # none: crowd feature 0
     torch.testing.assert_close(enc(*x)[1], enc.mlp3(torch.cat([x[0][:, -1], torch.zeros(B, D)], -1)))
+
+
+@pytest.mark.parametrize("sample_first", [True, False])
+def test_pair_mlp_equals_the_mlp_on_the_concatenated_input(sample_first: bool) -> None:
+    torch.manual_seed(0)
+    seq = torch.nn.Sequential(torch.nn.Linear(4 + 3, 6), torch.nn.ReLU(), torch.nn.Linear(6, 2))
+    per_agent, per_sample = torch.randn(B, N, 4), torch.randn(B, 3)
+    expanded = per_sample.unsqueeze(1).expand(-1, N, -1)
+    ref = seq(torch.cat([expanded, per_agent] if sample_first else [per_agent, expanded], -1))
+    ref_grad = torch.autograd.grad(ref.square().sum(), seq[0].weight)[0]
+    out = pair_mlp(seq, per_agent, per_sample, sample_first)
+    torch.testing.assert_close(out, ref)
+    torch.testing.assert_close(torch.autograd.grad(out.square().sum(), seq[0].weight)[0], ref_grad)
+
+
+def test_sarl_scores_read_each_embedding_beside_the_crowd_mean() -> None:
+    enc: SARLEncoder = _make("sarl")
+    x = _inputs()
+    robot, tokens = x[0][:, -1], torch.cat([x[1][:, -1], x[3][:, -1, :, None].float()], -1) * x[2][:, -1, :, None]
+    m = x[2][:, -1, :, None].float()
+    e = enc.mlp1(torch.cat([robot.unsqueeze(1).expand(-1, N, -1), tokens], -1))  # the concatenations of SARL's paper
+    mean = (e * m).sum(1, keepdim=True) / m.sum(1, keepdim=True).clamp_min(1.0)
+    scores = enc.attention(torch.cat([e, mean.expand_as(e)], -1)).squeeze(-1)
+    crowd = (masked_softmax(scores, x[2][:, -1]).unsqueeze(-1) * enc.mlp2(e) * m).sum(1)
+    torch.testing.assert_close(enc(*x)[1], enc.mlp3(torch.cat([robot, crowd], -1)))
 
 
 def test_rgl_without_agents_is_a_robot_only_graph() -> None:

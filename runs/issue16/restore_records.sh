@@ -4,7 +4,7 @@
 # table1_runs.sh and value_runs.sh skip the runs already finished (they skip any run folder holding metrics.json) and
 # table1_build.sh builds the tables and curves from every finished run. Run folders already under outputs/ are left
 # as they are. A finished run's record holds no checkpoint: it can be tabulated, not resumed or re-evaluated. The
-# unfinished runs parked by park.sh (runs/issue16/parked/<run>: their checkpoints) are put back too, where outputs/ has
+# unfinished runs parked by park.sh (runs/issue16/parked/<run>: their checkpoints, a value run's decompressed) are put back too, where outputs/ has
 # neither their checkpoint nor a finished run, so that the same table1_runs.sh job resumes them. Run from the
 # repository root:
 #   bash runs/issue16/restore_records.sh
@@ -23,7 +23,7 @@ for rec in runs/issue16/*/seed* runs/issue16/table1_converged/*/seed* runs/issue
   echo "restored $out"
 done
 for rec in runs/issue16/parked/*/seed* runs/issue16/parked/*/*/seed*; do
-  [ -f $rec/checkpoint.pt ] || [ -f $rec/pretrain/checkpoint.pt ] || continue
+  [ -f $rec/checkpoint.pt ] || [ -f $rec/checkpoint.pt.xz ] || [ -f $rec/pretrain/checkpoint.pt ] || continue
   rel=${rec#runs/issue16/parked/}
   case $rel in
     table1_converged/*) out=outputs/$rel ;;
@@ -32,5 +32,6 @@ for rec in runs/issue16/parked/*/seed* runs/issue16/parked/*/*/seed*; do
   [ -f $out/metrics.json ] || [ -f $out/checkpoint.pt ] || [ -f $out/pretrain/checkpoint.pt ] && continue
   mkdir -p $out
   cp -r $rec/. $out/
+  [ -f $out/checkpoint.pt.xz ] && xz -d -f $out/checkpoint.pt.xz  # a value run's (park.sh compresses its memory)
   echo "restored $out (parked, resumable)"
 done

@@ -33,6 +33,7 @@ __all__ = [
     "make_rgl_encoder",
     "make_sarl_encoder",
     "masked_softmax",
+    "pair_mlp",
 ]
 
 
@@ -44,6 +45,19 @@ def mlp(sizes: Sequence[int], last_relu: bool = False) -> nn.Sequential:
         if last_relu or i < len(sizes) - 2:
             layers.append(nn.ReLU())
     return nn.Sequential(*layers)
+
+
+def pair_mlp(seq: nn.Sequential, per_agent: Tensor, per_sample: Tensor, sample_first: bool) -> Tensor:
+    """``seq(cat([per_sample expanded over agents, per_agent]))`` (``per_agent`` first if not ``sample_first``) without
+    building the expanded input: the first Linear's columns of the per-sample part are applied once per sample and
+    broadcast over the agents, which gives the same sum. (B, N, a), (B, s) -> (B, N, out)."""
+    first, k = seq[0], per_sample.shape[-1]
+    w_sample, w_agent = ((first.weight[:, :k], first.weight[:, k:]) if sample_first
+                         else (first.weight[:, -k:], first.weight[:, :-k]))
+    x = nn.functional.linear(per_agent, w_agent, first.bias) + nn.functional.linear(per_sample, w_sample).unsqueeze(1)
+    for i in range(1, len(seq)):
+        x = seq[i](x)
+    return x
 
 
 def masked_softmax(scores: Tensor, valid: Tensor, dim: int = -1) -> Tensor:
@@ -139,10 +153,10 @@ class SARLEncoder(nn.Module):
         """-> agent_feat (*b, N+1, d), robot_feat (*b, d) from the newest frame."""
         batch, robot, tokens, mask = _newest(robot, agents, mask, is_static, self.history)
         m = mask.unsqueeze(-1).to(robot.dtype)
-        e = self.mlp1(torch.cat([robot.unsqueeze(1).expand(-1, tokens.shape[1], -1), tokens], dim=-1))
+        e = pair_mlp(self.mlp1, tokens, robot, sample_first=True)  # mlp1([robot_rc, agent_i])
         h = self.mlp2(e) * m
-        mean = (e * m).sum(1, keepdim=True) / m.sum(1, keepdim=True).clamp_min(1.0)
-        scores = self.attention(torch.cat([e, mean.expand_as(e)], dim=-1)).squeeze(-1)
+        mean = (e * m).sum(1) / m.sum(1).clamp_min(1.0)
+        scores = pair_mlp(self.attention, e, mean, sample_first=False).squeeze(-1)  # attention([e_i, mean])
         crowd = torch.einsum("bn,bnd->bd", masked_softmax(scores, mask), h)
         robot_feat = self.mlp3(torch.cat([robot, crowd], dim=-1))
         return _out(batch, torch.cat([robot_feat.unsqueeze(1), h], dim=1), robot_feat)
