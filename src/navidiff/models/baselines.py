@@ -123,7 +123,7 @@ class CADRLEncoder(nn.Module):
         ``forward`` may pick as nearest), and the no-agent feature (B, d) (``empty`` as the agent half)."""
         batch, robot, tokens, mask = _newest(robot, agents, mask, is_static, self.history)
         eligible = self._eligible(tokens, mask)
-        pairs = self.value(torch.cat([robot.unsqueeze(1).expand(-1, tokens.shape[1], -1), tokens], dim=-1))
+        pairs = pair_mlp(self.value, tokens, robot, sample_first=True)  # value([robot_rc, agent_i]) for every i
         alone = self.value(torch.cat([robot, self.empty.expand(robot.shape[0], -1)], dim=-1))
         return batch, pairs, eligible, alone
 
