@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import time
@@ -92,7 +91,7 @@ def main() -> None:
                    "--fill", str(args.fill), "--iterations", str(args.iterations), "--batches", str(args.batches)]
             if args.override:
                 cmd += ["--override", *args.override]
-            out = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, env=dict(os.environ))
+            out = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
             if out.returncode != 0:
                 print(json.dumps({"experiment": experiment, "threads": threads, "error": out.stderr.strip()[-2000:]}))
                 continue
