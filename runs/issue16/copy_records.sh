@@ -5,11 +5,12 @@
 # into runs/issue16/, the same relative paths; existing records are refreshed, and a finished run's parked copy
 # (park.sh: runs/issue16/parked/<run>, its checkpoints) is deleted. Run from the repository root.
 cd "$(dirname "$0")/../.."
+source runs/issue16/paths.sh
 shopt -s nullglob
 for run in outputs/table1_converged/*/seed* outputs/table1_converged_noselect/*/seed* outputs/issue16/*_value_mc_to*/seed* \
     outputs/issue16/*_ppo_crowdnav/seed* outputs/issue16/orca_crowdnav/seed*; do
   [ -f $run/metrics.json ] || continue
-  rel=${run#outputs/}; rel=${rel#issue16/}
+  rel=$(record_of $run)
   for dir in $run $run/pretrain; do
     [ -f $dir/metrics.json ] || continue
     dest=runs/issue16/$rel${dir#$run}

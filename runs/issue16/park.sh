@@ -11,11 +11,12 @@
 # copy_records.sh deletes a run's parked copy once it has finished. Run from the repository root:
 #   bash runs/issue16/park.sh
 cd "$(dirname "$0")/../.."
+source runs/issue16/paths.sh
 shopt -s nullglob
 for run in outputs/table1_converged/*/seed* outputs/issue16/*_ppo_crowdnav/seed* outputs/issue16/*_value_mc_to*/seed*; do
   [ -f $run/metrics.json ] && continue
   [ -f $run/checkpoint.pt ] || [ -f $run/pretrain/checkpoint.pt ] || continue
-  rel=${run#outputs/}; rel=${rel#issue16/}
+  rel=$(record_of $run)
   dest=runs/issue16/parked/$rel
   rm -rf $dest
   mkdir -p $dest

@@ -9,14 +9,11 @@
 # repository root:
 #   bash runs/issue16/restore_records.sh
 cd "$(dirname "$0")/../.."
+source runs/issue16/paths.sh
 shopt -s nullglob
 for rec in runs/issue16/*/seed* runs/issue16/table1_converged/*/seed* runs/issue16/table1_converged_noselect/*/seed*; do  # finished
   [ -f $rec/metrics.json ] || continue
-  rel=${rec#runs/issue16/}
-  case $rel in
-    table1_converged/*|table1_converged_noselect/*) out=outputs/$rel ;;
-    *) out=outputs/issue16/$rel ;;
-  esac
+  out=$(output_of ${rec#runs/issue16/})
   [ -f $out/metrics.json ] && continue
   mkdir -p $out
   cp -r $rec/. $out/
@@ -24,11 +21,7 @@ for rec in runs/issue16/*/seed* runs/issue16/table1_converged/*/seed* runs/issue
 done
 for rec in runs/issue16/parked/*/seed* runs/issue16/parked/*/*/seed*; do
   [ -f $rec/checkpoint.pt ] || [ -f $rec/checkpoint.pt.xz ] || [ -f $rec/pretrain/checkpoint.pt ] || continue
-  rel=${rec#runs/issue16/parked/}
-  case $rel in
-    table1_converged/*) out=outputs/$rel ;;
-    *) out=outputs/issue16/$rel ;;
-  esac
+  out=$(output_of ${rec#runs/issue16/parked/})
   [ -f $out/metrics.json ] || [ -f $out/checkpoint.pt ] || [ -f $out/pretrain/checkpoint.pt ] && continue
   mkdir -p $out
   cp -r $rec/. $out/
