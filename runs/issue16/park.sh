@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Keeps the unfinished runs of table1_runs.sh and value_runs.sh across sessions: copies the resumable state of every run
-# folder under outputs/table1_converged, outputs/issue16/*_ppo_crowdnav and outputs/issue16/*_value_mc_to* that has a
+# folder under outputs/table1_converged, outputs/issue16/*_ppo_crowdnav and the value runs ($VALUE_RUNS of paths.sh) that has a
 # checkpoint.pt but no metrics.json yet (its files and its pretrain/ stage's: checkpoint.pt, policy_best.pt, policy.pt,
 # config.yaml, train.csv, metrics.json, table.md, the RLHF stage's labels and reward model, ~4 MB a NaviDIFF run) into
 # runs/issue16/parked/<run>, which is committed (runs/README.md: a run in progress keeps its checkpoint). A value run's
@@ -13,7 +13,7 @@
 cd "$(dirname "$0")/../.."
 source runs/issue16/paths.sh
 shopt -s nullglob
-for run in outputs/table1_converged/*/seed* outputs/issue16/*_ppo_crowdnav/seed* outputs/issue16/*_value_mc_to*/seed*; do
+for run in outputs/table1_converged/*/seed* outputs/issue16/*_ppo_crowdnav/seed* $VALUE_RUNS; do
   [ -f $run/metrics.json ] && continue
   [ -f $run/checkpoint.pt ] || [ -f $run/pretrain/checkpoint.pt ] || continue
   rel=$(record_of $run)
@@ -23,6 +23,6 @@ for run in outputs/table1_converged/*/seed* outputs/issue16/*_ppo_crowdnav/seed*
   abs=$(cd $dest && pwd)
   (cd $run && find . -type f ! -path './.hydra/*' ! -name '*.log' ! -path '*/wandb/*' ! -name 'episodes.csv' \
     ! -name '*.png' ! -name '*.gif' ! -name 'demonstrations.pt' -exec cp --parents {} "$abs" \;)
-  case $rel in *_value_mc_to*) xz -T1 -6 -f $dest/checkpoint.pt ;; esac  # the replay memory: a third of the size
+  case $rel in *_value_mc_to*|rgl_value_td*) xz -T1 -6 -f $dest/checkpoint.pt ;; esac  # the replay memory: a third of the size
   echo "parked $run -> $dest ($(du -sh $dest | cut -f1))"
 done

@@ -9,3 +9,7 @@ output_of() {
     *) echo "outputs/issue16/$1" ;;
   esac
 }
+# The value-learned runs of value_runs.sh (CADRL / SARL with Monte-Carlo targets, RGL with TD), both settings; expanded
+# unquoted (for run in $VALUE_RUNS) so that the globs apply
+VALUE_RUNS="outputs/issue16/*_value_mc_to/seed* outputs/issue16/*_value_mc_to_crowdnav/seed* outputs/issue16/rgl_value_td/seed*
+  outputs/issue16/rgl_value_td_crowdnav/seed*"

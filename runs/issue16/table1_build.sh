@@ -33,10 +33,10 @@ for run in $OUT/navidiff/seed*; do
     'eval.render_episodes=[]' threads=1 hydra.run.dir=$out
 done
 $PY recipes/table.py $OUT/*/seed* $OUT/navidiff/seed*/pretrain outputs/table1_converged_noselect/navidiff/seed* \
-  outputs/issue16/*_value_mc_to/seed* --partial \
+  outputs/issue16/*_value_mc_to/seed* outputs/issue16/rgl_value_td/seed* --partial \
   --out $OUT/table.md --chart $OUT/fig3.png --paper $OUT/table_paper.md
 trained=()
-for run in $OUT/*/seed* outputs/issue16/*_value_mc_to/seed*; do  # finished trained runs only
+for run in $OUT/*/seed* outputs/issue16/*_value_mc_to/seed* outputs/issue16/rgl_value_td/seed*; do  # finished trained runs only
   [ -f $run/train.csv ] && [ -f $run/metrics.json ] && trained+=("$run")
 done
 $PY recipes/curves.py "${trained[@]}" --out $OUT/curves.png
@@ -45,5 +45,6 @@ $PY recipes/curves.py "${trained[@]}" --out $OUT/curves.png
 name=orca_crowdnav; out=outputs/issue16/$name/seed0
 [ -f $out/metrics.json ] || $PY recipes/evaluate.py policy=orca env=crowdnav env.num_humans=5 'eval.humans=[5]' \
   'eval.render_episodes=[]' threads=1 hydra.run.dir=$out
-runs=(outputs/issue16/orca_crowdnav/seed0 outputs/issue16/*_ppo_crowdnav/seed* outputs/issue16/*_value_mc_to_crowdnav/seed*)
+runs=(outputs/issue16/orca_crowdnav/seed0 outputs/issue16/*_ppo_crowdnav/seed* outputs/issue16/*_value_mc_to_crowdnav/seed*
+  outputs/issue16/rgl_value_td_crowdnav/seed*)
 $PY recipes/table.py "${runs[@]}" --partial --out outputs/issue16/table_crowdnav.md
