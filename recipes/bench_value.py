@@ -24,7 +24,10 @@ from pathlib import Path
 from navidiff.machine import cpu_model
 
 REPO = Path(__file__).resolve().parents[1]
-SWEEP = ["algo.rl_target=mc", "algo.store_timeouts=true"]  # runs/issue16/value_runs.sh's targets
+SWEEP = {  # runs/issue16/value_runs.sh's targets: Monte-Carlo with stored timeouts, RGL its code's TD
+    "rgl_value": ["algo.rl_target=td", "algo.store_timeouts=false"],
+}
+SWEEP_DEFAULT = ["algo.rl_target=mc", "algo.store_timeouts=true"]
 
 
 def worker(args: argparse.Namespace) -> dict:
@@ -36,7 +39,7 @@ def worker(args: argparse.Namespace) -> dict:
     from navidiff.train.value import make_value_learner, training_config
 
     experiment, threads = args.experiment[0], args.threads[0]  # one of each in a worker
-    cfg = make_env_config([f"experiment={experiment}", f"threads={threads}", *SWEEP, *args.override])
+    cfg = make_env_config([f"experiment={experiment}", f"threads={threads}", *SWEEP.get(experiment, SWEEP_DEFAULT), *args.override])
     apply_threads(cfg)
     cfg = training_config(cfg)
     algo = cfg.algo

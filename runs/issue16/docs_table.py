@@ -16,11 +16,11 @@ LABELS = {
     "orca": "orca (margin 0.25 m, the env's)",
     "orca_margin0": "orca_margin0 (CrowdNav's robot)",
     "cadrl": "cadrl (PPO)",
-    "cadrl_value_mc_to": "cadrl (value: CrowdNav's procedure, trained with 1 human)",
+    "cadrl_value_mc_to": "cadrl (value: CrowdNav's procedure, MC targets, trained with 1 human)",
     "sarl": "sarl (PPO)",
-    "sarl_value_mc_to": "sarl (value: CrowdNav's procedure)",
+    "sarl_value_mc_to": "sarl (value: CrowdNav's procedure, MC targets)",
     "rgl": "rgl (PPO, skip connections)",
-    "rgl_value_mc_to": "rgl (value: CrowdNav's procedure)",
+    "rgl_value_td": "rgl (value: RGL's code's procedure, TD targets)",
     "navidiff": "navidiff (deployed: preference selection)",
     "navidiff_noselect": "navidiff_noselect (its networks alone, `eval.select=none`)",
 }
@@ -53,7 +53,7 @@ def rows(table_md: str) -> list[str]:
             cells = [re.sub(r"\s*\[.*\]", "", c) for c in cells]
         if trained == "not trained":
             seeds = "–"
-        if name.endswith("_value_mc_to"):
+        if name.endswith(("_value_mc_to", "_value_td")):
             trained = "value, CrowdNav 10000 episodes"
         if "(its policy re-evaluated)" in trained:
             trained, wall = "navidiff's (its policy re-evaluated)", "–"
