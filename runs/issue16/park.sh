@@ -23,6 +23,6 @@ for run in outputs/table1_converged/*/seed* outputs/issue16/*_ppo_crowdnav/seed*
   abs=$(cd $dest && pwd)
   (cd $run && find . -type f ! -path './.hydra/*' ! -name '*.log' ! -path '*/wandb/*' ! -name 'episodes.csv' \
     ! -name '*.png' ! -name '*.gif' ! -name 'demonstrations.pt' -exec cp --parents {} "$abs" \;)
-  case $rel in *_value_mc_to*|rgl_value_td*) xz -T1 -6 -f $dest/checkpoint.pt ;; esac  # the replay memory: a third of the size
+  case " $(echo $VALUE_RUNS) " in *" $run "*) xz -T1 -6 -f $dest/checkpoint.pt ;; esac  # a value run's replay memory: a third of the size
   echo "parked $run -> $dest ($(du -sh $dest | cut -f1))"
 done

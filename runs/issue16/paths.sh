@@ -11,5 +11,7 @@ output_of() {
 }
 # The value-learned runs of value_runs.sh (CADRL / SARL with Monte-Carlo targets, RGL with TD), both settings; expanded
 # unquoted (for run in $VALUE_RUNS) so that the globs apply
-VALUE_RUNS="outputs/issue16/*_value_mc_to/seed* outputs/issue16/*_value_mc_to_crowdnav/seed* outputs/issue16/rgl_value_td/seed*
-  outputs/issue16/rgl_value_td_crowdnav/seed*"
+# (NaviSTAR's setting, 10 humans: Table I; CrowdNav's, 5 humans: table_crowdnav.md)
+VALUE_RUNS_NAVISTAR="outputs/issue16/*_value_mc_to/seed* outputs/issue16/rgl_value_td/seed*"
+VALUE_RUNS_CROWDNAV="outputs/issue16/*_value_mc_to_crowdnav/seed* outputs/issue16/rgl_value_td_crowdnav/seed*"
+VALUE_RUNS="$VALUE_RUNS_NAVISTAR $VALUE_RUNS_CROWDNAV"

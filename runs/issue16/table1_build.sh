@@ -10,6 +10,7 @@
 # outputs/issue16/table_crowdnav.md (CrowdNav's setting, env=crowdnav, 5 humans: another env, so another table: its
 # ORCA robot, the PPO rows of table1_runs.sh's :crowdnav jobs and the value rows).
 cd "$(dirname "$0")/../.."
+source runs/issue16/paths.sh
 export WANDB_MODE=offline
 PY=${PY:-.venv/bin/python}
 OUT=outputs/table1_converged
@@ -33,10 +34,10 @@ for run in $OUT/navidiff/seed*; do
     'eval.render_episodes=[]' threads=1 hydra.run.dir=$out
 done
 $PY recipes/table.py $OUT/*/seed* $OUT/navidiff/seed*/pretrain outputs/table1_converged_noselect/navidiff/seed* \
-  outputs/issue16/*_value_mc_to/seed* outputs/issue16/rgl_value_td/seed* --partial \
+  $VALUE_RUNS_NAVISTAR --partial \
   --out $OUT/table.md --chart $OUT/fig3.png --paper $OUT/table_paper.md
 trained=()
-for run in $OUT/*/seed* outputs/issue16/*_value_mc_to/seed* outputs/issue16/rgl_value_td/seed*; do  # finished trained runs only
+for run in $OUT/*/seed* $VALUE_RUNS_NAVISTAR; do  # finished trained runs only
   [ -f $run/train.csv ] && [ -f $run/metrics.json ] && trained+=("$run")
 done
 $PY recipes/curves.py "${trained[@]}" --out $OUT/curves.png
@@ -45,6 +46,5 @@ $PY recipes/curves.py "${trained[@]}" --out $OUT/curves.png
 name=orca_crowdnav; out=outputs/issue16/$name/seed0
 [ -f $out/metrics.json ] || $PY recipes/evaluate.py policy=orca env=crowdnav env.num_humans=5 'eval.humans=[5]' \
   'eval.render_episodes=[]' threads=1 hydra.run.dir=$out
-runs=(outputs/issue16/orca_crowdnav/seed0 outputs/issue16/*_ppo_crowdnav/seed* outputs/issue16/*_value_mc_to_crowdnav/seed*
-  outputs/issue16/rgl_value_td_crowdnav/seed*)
+runs=(outputs/issue16/orca_crowdnav/seed0 outputs/issue16/*_ppo_crowdnav/seed* $VALUE_RUNS_CROWDNAV)
 $PY recipes/table.py "${runs[@]}" --partial --out outputs/issue16/table_crowdnav.md
